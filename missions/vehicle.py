@@ -13,6 +13,7 @@ angles in degrees (pitch positive up, yaw relative to the vehicle's heading).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -46,6 +47,9 @@ class VehicleState:
     gimbal_pitch_deg: float  # nan when no gimbal attitude heard
     gimbal_yaw_deg: float
     boot_count: int = 0  # increments each time the adapter sees the autopilot restart
+    # PX4's home in local NED (HOME_POSITION x, y, z), None until heard. Heights are above
+    # home (``home_z - z``): PX4's home is not at local z = 0 after time on the ground.
+    home_ned_m: Ned | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,5 +123,19 @@ class Vehicle(Protocol):
 
     def capture_photo(self, timeout_s: float) -> CaptureResult:
         """Take one photo with the configured camera kind and wait for CAMERA_IMAGE_CAPTURED."""
+
+    def get_param(self, name: str) -> float | None:
+        """An autopilot parameter's value (PARAM_REQUEST_READ -> PARAM_VALUE), None when not
+        answered. Integer parameters come back as their integer value (as a float)."""
+
+    def set_param(self, name: str, value: float) -> CommandResult:
+        """PARAM_SET with the parameter's own type, then read back: "ACCEPTED" only when the
+        autopilot's PARAM_VALUE equals ``value`` (float32), "DENIED" when it differs,
+        "TIMEOUT" when it does not answer."""
+
+    def upload_geofence(self, polygon_ne_m: Sequence[tuple[float, float]]) -> CommandResult:
+        """Replace the autopilot's geofence with one inclusion polygon of local NED
+        (north_m, east_m) vertices (the mission protocol, MAV_MISSION_TYPE_FENCE, converted to
+        global coordinates through the EKF origin); "ACCEPTED" on MISSION_ACK accepted."""
 
     def close(self) -> None: ...
