@@ -14,10 +14,13 @@ The reference with a full field example is ``docs/config.md``.
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
+from urllib.parse import urlsplit
 
 from bridge.keys import validate_id, validate_prefix
 
@@ -30,6 +33,10 @@ WIRE_FRAMES = ("unity", "openxr", "paper")
 CONFIRMATION_POLICIES = ("operator", "auto")
 ADAPTERS = ("pymavlink", "mavsdk")
 CAMERA_KINDS = ("trigger", "mavlink")
+
+
+MAX_TIMEOUT_S = 3600.0  # any wait longer than an hour is a typo
+MAX_PAYLOAD_BYTES = 16 << 20  # also what Zenoh may allocate for one message (bridge.transport)
 
 
 class ConfigError(ValueError):
@@ -57,14 +64,22 @@ class RuntimeSettings:
 
     default_frame: WireFrameName = "unity"  # for headsets not listed in [[headsets]]
     default_drone: str | None = None  # None: the only drone, when exactly one is configured
+    # Development only: headsets not in [[headsets]] are admitted (up to max_headsets, freed
+    # after unlisted_idle_s without a payload) and may drive the default drone. Off, their gaze
+    # and commands are counted and ignored.
+    allow_unlisted_headsets: bool = False
+    unlisted_idle_s: float = 60.0
     max_samples_per_s: float = 600.0  # token bucket refill per headset (10x a 60 Hz stream)
     burst_samples: int = 600  # token bucket capacity
     max_batch_samples: int = 256  # a payload with more samples is refused whole
     max_payload_bytes: int = 262_144  # a larger payload is refused before decoding
     queue_payloads: int = 256  # per-headset queue; when full, new payloads are dropped and counted
-    command_ids_remembered: int = 256  # per headset, for idempotent command replies
-    max_headsets: int = 64  # headsets not listed in [[headsets]] beyond this many are ignored (counted)
-    max_time_jump_s: float = 10.0  # bridge.guards.SampleClockGuard: a sample this far ahead (beyond the wall clock) is dropped
+    command_ids_remembered: int = 256  # per identity, for idempotent command replies
+    command_queue: int = 32  # per identity (headset or operator): its commands not yet run
+    max_headsets: int = 64  # unlisted headsets admitted at once (when allowed); listed ones always are
+    # bridge.guards.SampleClockGuard: a sample further ahead than this (plus the wall time since
+    # the last sample) is provisional until the stream continues from it
+    max_time_jump_s: float = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +87,13 @@ class HeadsetSettings:
     id: str
     frame: WireFrameName = "unity"
     drone: str | None = None  # None: RuntimeSettings.default_drone
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorSettings:
+    """An operator identity: commands on ``<prefix>/operator/<id>/command`` are taken."""
+
+    id: str
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,6 +115,31 @@ class DroneSettings:
     mission: Any = None  # missions.MissionConfig (None: its defaults)
     envelope: Any = None  # missions.EnvelopeConfig (None: its defaults)
 
+    def journal_file(self) -> str:
+        """The journal file: ``journal``, else ``[drones.mission] journal_path`` when set, else
+        ``gaze-inspect-<id>.sqlite3``."""
+        if self.journal:
+            return self.journal
+        if self.mission is not None:
+            return self.mission.journal_path
+        return f"gaze-inspect-{self.id}.sqlite3"
+
+    def vehicle_config(self) -> Any:
+        """The ``missions.vehicle.VehicleConfig`` the adapter is built with."""
+        from missions.vehicle import VehicleConfig
+
+        return VehicleConfig(
+            url=self.url,
+            system_id=self.system_id,
+            component_id=self.component_id,
+            target_system=self.target_system,
+            target_component=self.target_component,
+            camera=self.camera,
+            camera_component=self.camera_component,
+            signing_key_file=self.signing_key_file,
+            require_signing=self.require_signing,
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class BridgeConfig:
@@ -103,7 +150,19 @@ class BridgeConfig:
     pipeline: Any = None  # pipeline.PipelineConfig (None: its defaults)
     headsets: tuple[HeadsetSettings, ...] = ()
     drones: tuple[DroneSettings, ...] = ()
+    operators: tuple[OperatorSettings, ...] = ()
     source: str = "<defaults>"  # the file it came from, for messages
+
+    def listed(self, headset_id: str) -> bool:
+        """True for a headset in ``[[headsets]]``."""
+        return any(h.id == headset_id for h in self.headsets)
+
+    def admits(self, headset_id: str) -> bool:
+        """True when ``headset_id`` may drive a drone: listed, or unlisted headsets allowed."""
+        return self.runtime.allow_unlisted_headsets or self.listed(headset_id)
+
+    def is_operator(self, operator_id: str) -> bool:
+        return any(o.id == operator_id for o in self.operators)
 
     def headset(self, headset_id: str) -> HeadsetSettings:
         """The settings of ``headset_id``, or the runtime defaults for a headset not listed."""
@@ -113,7 +172,10 @@ class BridgeConfig:
         return HeadsetSettings(id=headset_id, frame=self.runtime.default_frame)
 
     def drone_for(self, headset_id: str) -> str | None:
-        """Which drone the targets of ``headset_id`` go to (None: no drone)."""
+        """Which drone the targets of ``headset_id`` go to (None: no drone, also for a headset
+        that is not listed while unlisted headsets are not allowed)."""
+        if not self.admits(headset_id):
+            return None
         drone = self.headset(headset_id).drone or self.runtime.default_drone
         if drone is None and len(self.drones) == 1:
             drone = self.drones[0].id
@@ -123,12 +185,20 @@ class BridgeConfig:
 # --------------------------------------------------------------------------- loading
 
 
+MAX_CONFIG_BYTES = 1 << 20  # a configuration is a few KB; more is not one (e.g. /dev/zero)
+
+
 def load_config(path: str | Path) -> BridgeConfig:
     """Read and check one TOML file; relative file paths in it are relative to the file."""
     path = Path(path)
     try:
         with path.open("rb") as f:
-            data = tomllib.load(f)
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise ConfigError(f"{path}: not a regular file")
+            raw = f.read(MAX_CONFIG_BYTES + 1)
+        if len(raw) > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: larger than {MAX_CONFIG_BYTES} bytes: not a configuration file")
+        data = tomllib.loads(raw.decode("utf-8"))
     except OSError as e:
         raise ConfigError(f"{path}: cannot read: {e.strerror or e}") from e
     except tomllib.TOMLDecodeError as e:
@@ -145,7 +215,7 @@ def config_from_dict(
 ) -> BridgeConfig:
     """Check a parsed TOML document (or an equivalent dict) and build the ``BridgeConfig``."""
     r = _Reader(source, base_dir)
-    top = r.table(data, "top level", {"zenoh", "keys", "runtime", "confirmation", "pipeline", "headsets", "drones"})
+    top = r.table(data, "top level", {"zenoh", "keys", "runtime", "confirmation", "pipeline", "headsets", "drones", "operators"})
 
     zenoh = _zenoh(r, top.get("zenoh", {}))
     keys = r.table(top.get("keys", {}), "[keys]", {"prefix"})
@@ -158,8 +228,10 @@ def config_from_dict(
 
     headsets = tuple(_headset(r, h, i) for i, h in enumerate(r.array(top, "top level", "headsets")))
     drones = tuple(_drone(r, d, i) for i, d in enumerate(r.array(top, "top level", "drones")))
+    operators = tuple(_operator(r, o, i) for i, o in enumerate(r.array(top, "top level", "operators")))
     _unique(r, [h.id for h in headsets], "headsets")
     _unique(r, [d.id for d in drones], "drones")
+    _unique(r, [o.id for o in operators], "operators")
     drone_ids = {d.id for d in drones}
     for i, h in enumerate(headsets):
         if h.drone is not None and h.drone not in drone_ids:
@@ -174,6 +246,7 @@ def config_from_dict(
         pipeline=pipeline,
         headsets=headsets,
         drones=drones,
+        operators=operators,
         source=source,
     )
 
@@ -190,7 +263,7 @@ def _zenoh(r: _Reader, t: Any) -> ZenohSettings:
         listen=r.str_list(t, name, "listen"),
         connect=r.str_list(t, name, "connect"),
         scouting_multicast=r.get(t, name, "scouting_multicast", bool, False),
-        connect_timeout_s=r.positive(t, name, "connect_timeout_s", 5.0),
+        connect_timeout_s=r.in_range(t, name, "connect_timeout_s", 5.0, MAX_TIMEOUT_S),
         raw=tuple(raw.items()),
     )
 
@@ -205,14 +278,17 @@ def _runtime(r: _Reader, t: Any) -> RuntimeSettings:
     return RuntimeSettings(
         default_frame=r.choice(t, name, "default_frame", WIRE_FRAMES, d.default_frame),
         default_drone=default_drone,
-        max_samples_per_s=r.positive(t, name, "max_samples_per_s", d.max_samples_per_s),
-        burst_samples=r.positive_int(t, name, "burst_samples", d.burst_samples),
-        max_batch_samples=r.positive_int(t, name, "max_batch_samples", d.max_batch_samples),
-        max_payload_bytes=r.positive_int(t, name, "max_payload_bytes", d.max_payload_bytes),
-        queue_payloads=r.positive_int(t, name, "queue_payloads", d.queue_payloads),
-        command_ids_remembered=r.positive_int(t, name, "command_ids_remembered", d.command_ids_remembered),
-        max_headsets=r.positive_int(t, name, "max_headsets", d.max_headsets),
-        max_time_jump_s=r.positive(t, name, "max_time_jump_s", d.max_time_jump_s),
+        allow_unlisted_headsets=r.get(t, name, "allow_unlisted_headsets", bool, d.allow_unlisted_headsets),
+        unlisted_idle_s=r.in_range(t, name, "unlisted_idle_s", d.unlisted_idle_s, 86_400.0),
+        max_samples_per_s=r.in_range(t, name, "max_samples_per_s", d.max_samples_per_s, 1e6),
+        burst_samples=r.int_in_range(t, name, "burst_samples", d.burst_samples, 1, 1_000_000),
+        max_batch_samples=r.int_in_range(t, name, "max_batch_samples", d.max_batch_samples, 1, 65_536),
+        max_payload_bytes=r.int_in_range(t, name, "max_payload_bytes", d.max_payload_bytes, 1, MAX_PAYLOAD_BYTES),
+        queue_payloads=r.int_in_range(t, name, "queue_payloads", d.queue_payloads, 1, 100_000),
+        command_ids_remembered=r.int_in_range(t, name, "command_ids_remembered", d.command_ids_remembered, 1, 100_000),
+        command_queue=r.int_in_range(t, name, "command_queue", d.command_queue, 1, 1024),
+        max_headsets=r.int_in_range(t, name, "max_headsets", d.max_headsets, 1, 10_000),
+        max_time_jump_s=r.in_range(t, name, "max_time_jump_s", d.max_time_jump_s, 3600.0),
     )
 
 
@@ -246,11 +322,10 @@ def _drone(r: _Reader, t: Any, i: int) -> DroneSettings:
     t = r.table(t, name, _DRONE_KEYS)
     did = r.required(t, name, "id", str)
     r.check(validate_id, did, name, "id")
-    name = f"[[drones]] #{i + 1} (id {did!r})"
+    name = f"[drones.{did}]"
     d = DroneSettings(id=did)
     url = r.get(t, name, "url", str, d.url)
-    if "://" not in url:
-        raise ConfigError(f"{r.source}: {name} key 'url': expected a MAVLink URL like udpin://0.0.0.0:14540, tcp://host:5760 or serial:///dev/ttyACM0:57600, got {url!r}")
+    r.check(check_mavlink_url, url, name, "url")
     key_file = r.get(t, name, "signing_key_file", str, None)
     journal = r.get(t, name, "journal", str, None)
 
@@ -279,17 +354,119 @@ def _drone(r: _Reader, t: Any, i: int) -> DroneSettings:
         signing_key_file=r.path(key_file),
         require_signing=r.get(t, name, "require_signing", bool, d.require_signing),
         camera=r.choice(t, name, "camera", CAMERA_KINDS, d.camera),
-        camera_component=r.positive_int(t, name, "camera_component", d.camera_component),
-        system_id=r.positive_int(t, name, "system_id", d.system_id),
-        component_id=r.positive_int(t, name, "component_id", d.component_id),
-        target_system=r.positive_int(t, name, "target_system", d.target_system),
-        target_component=r.positive_int(t, name, "target_component", d.target_component),
-        connect_timeout_s=r.positive(t, name, "connect_timeout_s", d.connect_timeout_s),
+        camera_component=r.int_in_range(t, name, "camera_component", d.camera_component, 1, 255),
+        system_id=r.int_in_range(t, name, "system_id", d.system_id, 1, 255),
+        component_id=r.int_in_range(t, name, "component_id", d.component_id, 1, 255),
+        target_system=r.int_in_range(t, name, "target_system", d.target_system, 1, 255),
+        target_component=r.int_in_range(t, name, "target_component", d.target_component, 0, 255),
+        connect_timeout_s=r.in_range(t, name, "connect_timeout_s", d.connect_timeout_s, MAX_TIMEOUT_S),
         journal=r.path(journal),
         registration=registration,
         mission=mission,
         envelope=envelope,
     )
+
+
+def check_runnable(config: BridgeConfig) -> None:
+    """What ``run`` checks before anything opens: each drone's signing key, serial device and
+    journal, and the vehicle adapter's own checks. A ConfigError names the drone and setting."""
+    for d in config.drones:
+        where = f"{config.source}: [drones.{d.id}]"
+        if d.require_signing and d.signing_key_file is None:
+            raise ConfigError(f"{where} require_signing: needs signing_key_file (make one with gaze-inspect keygen)")
+        if d.signing_key_file is not None:
+            if d.adapter == "mavsdk":
+                raise ConfigError(f"{where} signing_key_file: MAVLink 2 signing needs adapter = \"pymavlink\" (MAVSDK has no signing API)")
+            from missions.adapters import load_signing_key
+
+            try:
+                load_signing_key(d.signing_key_file)
+            except (OSError, ValueError) as e:
+                raise ConfigError(f"{where} signing_key_file: {getattr(e, 'strerror', None) or e} ({d.signing_key_file})") from e
+        device = serial_device(d.url)
+        if device is not None and not os.path.exists(device):
+            raise ConfigError(f"{where} url: serial device {device} does not exist")
+        problem = _journal_problem(Path(d.journal_file()))
+        if problem:
+            raise ConfigError(f"{where} journal: {problem}")
+        try:
+            from missions.adapters import validate_vehicle_config  # type: ignore[attr-defined]
+        except ImportError:  # the adapters' own checks, where that version has them
+            continue
+        try:
+            validate_vehicle_config(d.vehicle_config(), f"[drones.{d.id}]")
+        except ValueError as e:
+            raise ConfigError(f"{config.source}: {e}") from e
+
+
+_SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def _journal_problem(path: Path) -> str | None:
+    """Why the journal file cannot be used (None when it can): an existing file must be a
+    readable, writable SQLite file (or empty); a new one needs a writable directory."""
+    if path.exists():
+        if not path.is_file():
+            return f"{path} is not a regular file"
+        if not os.access(path, os.R_OK | os.W_OK):
+            return f"{path} is not readable and writable"
+        with path.open("rb") as f:
+            head = f.read(len(_SQLITE_HEADER))
+        if head and head != _SQLITE_HEADER:
+            return f"{path} is not an SQLite journal"
+        return None
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        return f"cannot create {path}: {parent} is not a writable directory"
+    return None
+
+
+def _operator(r: _Reader, t: Any, i: int) -> OperatorSettings:
+    name = f"[[operators]] #{i + 1}"
+    t = r.table(t, name, {"id"})
+    oid = r.required(t, name, "id", str)
+    r.check(validate_id, oid, name, "id")
+    return OperatorSettings(id=oid)
+
+
+MAVLINK_NETWORK_SCHEMES = ("udp", "udpin", "udpout", "tcp", "tcpout", "tcpin")
+_URL_EXAMPLES = "udpin://0.0.0.0:14540, tcp://host:5760 or serial:///dev/ttyACM0:57600"
+
+
+def check_mavlink_url(url: str) -> str:
+    """``url`` when it is a MAVLink URL the adapters open (scheme, host, port 1-65535, or a
+    serial device path and baud); ValueError saying what is wrong otherwise."""
+    scheme, sep, rest = url.partition("://")
+    scheme = scheme.lower()
+    if not sep or (scheme not in MAVLINK_NETWORK_SCHEMES and scheme != "serial"):
+        raise ValueError(f"expected a MAVLink URL like {_URL_EXAMPLES}, got {url!r}")
+    if scheme == "serial":
+        device, _, baud = rest.rpartition(":")
+        device = device or rest
+        if not device.startswith("/") and not device.upper().startswith("COM"):
+            raise ValueError(f"expected a serial device path like serial:///dev/ttyACM0:57600, got {url!r}")
+        if baud and device != rest and not (baud.isdigit() and 0 < int(baud) <= 10_000_000):
+            raise ValueError(f"baud {baud!r} in {url!r} is not a baud rate")
+        return url
+    parts = urlsplit(url)
+    try:
+        port = parts.port
+    except ValueError:
+        raise ValueError(f"port in {url!r} must be a number from 1 to 65535") from None
+    if not parts.hostname or port is None or port == 0 or parts.path not in ("", "/") or parts.query:
+        raise ValueError(f"expected host:port (port 1-65535) as in {_URL_EXAMPLES}, got {url!r}")
+    return url
+
+
+def serial_device(url: str) -> str | None:
+    """The device path of a ``serial://`` URL, else None."""
+    scheme, _, rest = url.partition("://")
+    if scheme.lower() != "serial":
+        return None
+    device, _, baud = rest.rpartition(":")
+    return device if device and baud.isdigit() else rest
 
 
 def _unique(r: _Reader, ids: list[str], table: str) -> None:
@@ -353,16 +530,18 @@ class _Reader:
     def number(self, t: dict[str, Any], table: str, key: str, default: float) -> float:
         return self.get(t, table, key, float, default)
 
-    def positive(self, t: dict[str, Any], table: str, key: str, default: float) -> float:
+    def in_range(self, t: dict[str, Any], table: str, key: str, default: float, high: float) -> float:
+        """A number in (0, high]."""
         value = self.number(t, table, key, default)
-        if value <= 0:
-            raise self.fail(table, key, f"expected a number > 0, got {value!r}")
+        if not 0 < value <= high:
+            raise self.fail(table, key, f"expected a number > 0 and at most {high:g}, got {value!r}")
         return value
 
-    def positive_int(self, t: dict[str, Any], table: str, key: str, default: int) -> int:
+    def int_in_range(self, t: dict[str, Any], table: str, key: str, default: int, low: int, high: int) -> int:
+        """An integer in [low, high]."""
         value = self.get(t, table, key, int, default)
-        if value <= 0:
-            raise self.fail(table, key, f"expected an integer > 0, got {value!r}")
+        if not low <= value <= high:
+            raise self.fail(table, key, f"expected an integer from {low} to {high}, got {value!r}")
         return value
 
     def choice(self, t: dict[str, Any], table: str, key: str, choices: tuple[str, ...], default: str) -> Any:

@@ -208,15 +208,6 @@ class DroneLink:
     journal: Any
 
 
-def journal_path(settings: DroneSettings) -> str:
-    """The drone's journal file: ``journal``, else ``[drones.mission] journal_path`` when set."""
-    if settings.journal:
-        return settings.journal
-    if settings.mission is not None:
-        return settings.mission.journal_path
-    return f"gaze-inspect-{settings.id}.sqlite3"
-
-
 def build_drone(settings: DroneSettings, on_event: Callable[[Any], None]) -> DroneLink:
     """Vehicle adapter + journal + mission for one ``[[drones]]`` entry (not started)."""
     from missions.adapters import make_vehicle
@@ -225,25 +216,14 @@ def build_drone(settings: DroneSettings, on_event: Callable[[Any], None]) -> Dro
     from missions.journal import Journal
     from missions.mission import Mission
     from missions.registration import Registration
-    from missions.vehicle import VehicleConfig
 
-    vehicle_config = VehicleConfig(
-        url=settings.url,
-        system_id=settings.system_id,
-        component_id=settings.component_id,
-        target_system=settings.target_system,
-        target_component=settings.target_component,
-        camera=settings.camera,
-        camera_component=settings.camera_component,
-        signing_key_file=settings.signing_key_file,
-        require_signing=settings.require_signing,
-    )
+    vehicle_config = settings.vehicle_config()
     if settings.signing_key_file is not None:
         from bridge.security import key_file_problems
 
         for problem in key_file_problems(settings.signing_key_file):
             log.warning("signing key drone=%s: %s", settings.id, problem)
-    path = journal_path(settings)
+    path = settings.journal_file()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     mission_config = replace(settings.mission or MissionConfig(), journal_path=path)
     vehicle = make_vehicle(vehicle_config, settings.adapter)

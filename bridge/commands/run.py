@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", metavar="FILE.toml", required=True, help="bridge configuration file")
     p.add_argument("--log-format", choices=["text", "json"], default="text", help="text (key=value) or JSON lines (default: text)")
     p.add_argument("--log-level", choices=["debug", "info", "warning", "error"], default="info", help="default: info")
+    p.add_argument("--adapter", choices=["pymavlink", "mavsdk"], help="use this vehicle adapter for every drone instead of the config's")
     p.add_argument("--auto-confirm", action="store_true", help="confirm every placed target without the operator (tests, demos)")
     p.add_argument("--record", metavar="FILE.mcap", help="record every sample under the key prefix (gaze, events, missions, telemetry, captures) to an MCAP file")
     p.set_defaults(run=run)
@@ -59,7 +60,7 @@ def configure_logging(fmt: str = "text", level: str = "info", stream=None) -> No
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from bridge.config import ConfigError, load_config
+    from bridge.config import ConfigError, check_runnable, load_config
     from bridge.runtime import BridgeRuntime
     from bridge.transport import TransportError
 
@@ -67,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
     log = logging.getLogger("bridge.run")
     try:
         config = load_config(args.config)
+        if args.adapter:
+            config = replace(config, drones=tuple(replace(d, adapter=args.adapter) for d in config.drones))
+        check_runnable(config)
     except ConfigError as e:
         log.error("config error: %s", e)
         return 2

@@ -87,7 +87,7 @@ def test_full_file(tmp_path):
     assert c.prefix == "site7/gazeinspect"
     assert c.runtime.max_samples_per_s == 300.0 and c.runtime.default_frame == "openxr"
     assert c.headset("hl2-1").frame == "paper" and c.headset("other").frame == "openxr"
-    assert c.drone_for("hl2-1") == "d2" and c.drone_for("other") is None  # two drones: no default
+    assert c.drone_for("hl2-1") == "d2" and c.drone_for("other") is None  # two drones: no default; not listed
     d2 = c.drones[1]
     assert d2.adapter == "mavsdk" and d2.camera == "mavlink"
     assert d2.journal == str(tmp_path / "journals" / "d2.sqlite3")  # relative to the file
@@ -95,9 +95,99 @@ def test_full_file(tmp_path):
     assert d2.mission.transit_altitude_m == 4.0 and d2.envelope.max_height_m == 12.0
 
 
-def test_single_drone_is_the_default_target(tmp_path):
-    c = load_config(write(tmp_path, '[[drones]]\nid = "only"\n'))
-    assert c.drone_for("hl2-9") == "only"
+def test_single_drone_is_the_default_target_of_listed_headsets_only(tmp_path):
+    c = load_config(write(tmp_path, '[[headsets]]\nid = "hl2-1"\n[[drones]]\nid = "only"\n'))
+    assert c.drone_for("hl2-1") == "only"
+    assert c.drone_for("hl2-9") is None  # not listed: drives nothing
+    dev = load_config(write(tmp_path, '[runtime]\nallow_unlisted_headsets = true\n[[drones]]\nid = "only"\n'))
+    assert dev.drone_for("hl2-9") == "only"  # the development opt-in
+
+
+def test_operators_are_listed(tmp_path):
+    c = load_config(write(tmp_path, '[[operators]]\nid = "ops"\n'))
+    assert c.is_operator("ops") and not c.is_operator("hl2-1")
+    with pytest.raises(ConfigError, match="id 'ops' appears twice"):
+        load_config(write(tmp_path, '[[operators]]\nid = "ops"\n[[operators]]\nid = "ops"\n'))
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("[zenoh]\nconnect_timeout_s = 1e300\n", "[zenoh] key 'connect_timeout_s': expected a number > 0 and at most 3600"),
+        ("[runtime]\nburst_samples = 100000000000000000\n", "[runtime] key 'burst_samples': expected an integer from 1 to 1000000"),
+        ("[runtime]\nburst_samples = 1e20\n", "[runtime] key 'burst_samples': expected an integer"),
+        ("[runtime]\nmax_samples_per_s = 1e300\n", "[runtime] key 'max_samples_per_s'"),
+        ("[runtime]\nmax_payload_bytes = 1073741824\n", "[runtime] key 'max_payload_bytes'"),
+        ("[runtime]\nmax_headsets = 0\n", "[runtime] key 'max_headsets'"),
+        ("[runtime]\ncommand_queue = 100000\n", "[runtime] key 'command_queue'"),
+        ("[runtime]\nmax_time_jump_s = 1e9\n", "[runtime] key 'max_time_jump_s'"),
+        ("[runtime]\nunlisted_idle_s = -1\n", "[runtime] key 'unlisted_idle_s'"),
+        ("[[drones]]\nid = 'd1'\nsystem_id = 300\n", "[drones.d1] key 'system_id': expected an integer from 1 to 255, got 300"),
+        ("[[drones]]\nid = 'd1'\ncamera_component = 1000000\n", "[drones.d1] key 'camera_component'"),
+        ("[[drones]]\nid = 'd1'\ntarget_component = 256\n", "[drones.d1] key 'target_component'"),
+        ("[[drones]]\nid = 'd1'\nconnect_timeout_s = 1e300\n", "[drones.d1] key 'connect_timeout_s'"),
+        ("[[drones]]\nid = 'd1'\nurl = 'http://127.0.0.1:14540'\n", "[drones.d1] key 'url': expected a MAVLink URL"),
+        ("[[drones]]\nid = 'd1'\nurl = 'udpin://0.0.0.0:99999'\n", "[drones.d1] key 'url': port"),
+        ("[[drones]]\nid = 'd1'\nurl = 'tcp://127.0.0.1:notaport'\n", "[drones.d1] key 'url': port"),
+        ("[[drones]]\nid = 'd1'\nurl = 'udpin://0.0.0.0'\n", "[drones.d1] key 'url': expected host:port"),
+        ("[[drones]]\nid = 'd1'\nurl = 'serial://ttyACM0'\n", "[drones.d1] key 'url': expected a serial device path"),
+    ],
+)
+def test_numbers_and_urls_out_of_range_are_named(tmp_path, text, expected):
+    with pytest.raises(ConfigError) as e:
+        load_config(write(tmp_path, text))
+    assert expected in str(e.value)
+
+
+def test_a_device_or_huge_file_is_not_read_whole(tmp_path):
+    with pytest.raises(ConfigError, match="not a regular file"):
+        load_config("/dev/zero")
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (2 << 20))
+    with pytest.raises(ConfigError, match="larger than"):
+        load_config(big)
+
+
+def _drone_file(tmp_path: Path, extra: str) -> BridgeConfig:
+    return load_config(write(tmp_path, f"[[drones]]\nid = 'd1'\njournal = 'j/d1.sqlite3'\n{extra}"))
+
+
+@pytest.mark.parametrize(
+    ("extra", "key_bytes", "expected"),
+    [
+        ("signing_key_file = 'none.key'\n", None, "[drones.d1] signing_key_file: No such file"),
+        ("signing_key_file = 'k.key'\n", b"", "[drones.d1] signing_key_file: signing key file"),
+        ("signing_key_file = 'k.key'\n", b"abcd\n", "[drones.d1] signing_key_file: signing key file"),
+        ("signing_key_file = 'k.key'\n", b"zz" * 32 + b"\n", "[drones.d1] signing_key_file: signing key file"),
+        ("require_signing = true\n", None, "[drones.d1] require_signing: needs signing_key_file"),
+        ("adapter = 'mavsdk'\nsigning_key_file = 'k.key'\n", b"ab" * 32, "[drones.d1] signing_key_file: MAVLink 2 signing needs"),
+        ("url = 'serial:///dev/nonexistent-tty:57600'\n", None, "[drones.d1] url: serial device /dev/nonexistent-tty does not exist"),
+    ],
+)
+def test_files_a_drone_needs_are_checked_before_anything_opens(tmp_path, extra, key_bytes, expected):
+    from bridge.config import check_runnable
+
+    if key_bytes is not None:
+        (tmp_path / "k.key").write_bytes(key_bytes)
+    config = _drone_file(tmp_path, extra)
+    with pytest.raises(ConfigError) as e:
+        check_runnable(config)
+    assert expected in str(e.value)
+
+
+def test_an_unusable_journal_is_a_config_error(tmp_path):
+    from bridge.config import check_runnable
+
+    (tmp_path / "j").mkdir()
+    (tmp_path / "j" / "d1.sqlite3").write_text("not a database")
+    with pytest.raises(ConfigError, match=r"\[drones.d1\] journal: .* is not an SQLite journal"):
+        check_runnable(_drone_file(tmp_path, ""))
+    (tmp_path / "j" / "d1.sqlite3").unlink()
+    (tmp_path / "j" / "d1.sqlite3").mkdir()
+    with pytest.raises(ConfigError, match="is not a regular file"):
+        check_runnable(_drone_file(tmp_path, ""))
+    (tmp_path / "j" / "d1.sqlite3").rmdir()
+    check_runnable(_drone_file(tmp_path, ""))  # a new journal in a writable directory is fine
 
 
 @pytest.mark.parametrize(
@@ -130,7 +220,7 @@ def test_unknown_keys_are_named_with_file_and_table(tmp_path, text, expected):
         ("[zenoh]\nscouting_multicast = 'no'\n", "'scouting_multicast': expected true or false"),
         ("[zenoh]\nlisten = 'tcp/127.0.0.1:7447'\n", "'listen': expected an array"),
         ("[zenoh]\nconnect = [7447]\n", "'connect': expected an array of endpoint strings"),
-        ("[runtime]\nmax_samples_per_s = -1\n", "'max_samples_per_s': expected a number > 0"),
+        ("[runtime]\nmax_samples_per_s = -1\n", "'max_samples_per_s': expected a number > 0 and at most"),
         ("[runtime]\nqueue_payloads = 2.5\n", "'queue_payloads': expected an integer"),
         ("[runtime]\nburst_samples = true\n", "'burst_samples': expected an integer"),
         ("[confirmation]\npolicy = 'maybe'\n", "'policy': expected one of"),

@@ -14,8 +14,8 @@ from bridge.config import BridgeConfig, ConfigError, config_from_dict, load_conf
 
 from .conftest import corpus
 
-LOADABLE = {"huge_int.toml"}  # hostile-looking but legal: a 1e20 burst allowance is the operator's choice
-TABLES = ("zenoh", "keys", "runtime", "confirmation", "pipeline", "headsets", "drones")
+LOADABLE: set[str] = set()  # every number has a range now (huge_int.toml's 1e20 burst included)
+TABLES = ("zenoh", "keys", "runtime", "confirmation", "pipeline", "headsets", "drones", "operators")
 
 toml_scalars = (
     st.booleans() | st.integers(min_value=-(2**63), max_value=2**63 - 1) | st.floats() | st.text(max_size=12)
@@ -53,6 +53,8 @@ def well_typed(c: BridgeConfig) -> None:
     for v in (r.burst_samples, r.max_batch_samples, r.max_payload_bytes, r.queue_payloads, r.max_headsets):
         assert type(v) is int and v > 0
     for d in c.drones:
+        assert all(1 <= v <= 255 for v in (d.system_id, d.component_id, d.target_system, d.camera_component))
+        assert 0 <= d.target_component <= 255 and 0 < d.connect_timeout_s <= 3600
         if d.mission is not None:
             assert type(d.mission.tick_hz) in (int, float) and d.mission.tick_hz > 0
         if d.envelope is not None:
