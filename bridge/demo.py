@@ -204,7 +204,7 @@ def free_tcp_port() -> int:
 
 def demo_config(zenoh_port: int, autopilot_url: str, adapter: str, journal: str, speed: float) -> Any:
     """The bridge configuration of the demo (auto confirmation, one drone, loopback peer)."""
-    from bridge.config import BridgeConfig, DroneSettings, RuntimeSettings
+    from bridge.config import BridgeConfig, DroneSettings, HeadsetSettings, RuntimeSettings
     from bridge.transport import loopback_settings
     from missions.config import EnvelopeConfig, MissionConfig
     from missions.registration import Registration
@@ -225,6 +225,7 @@ def demo_config(zenoh_port: int, autopilot_url: str, adapter: str, journal: str,
         zenoh=loopback_settings(listen_port=zenoh_port),
         confirmation="auto",
         runtime=RuntimeSettings(max_samples_per_s=rate, burst_samples=int(rate)),
+        headsets=(HeadsetSettings(DEMO_HEADSET),),  # the bridge obeys listed headsets only
         drones=(drone,),
     )
 

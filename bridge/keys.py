@@ -3,7 +3,9 @@ parsing of an incoming key back to what it is about.
 
 ```
 <prefix>/headset/<id>/gaze | attention | fixation | mr_drone | defect | command | command/reply
+<prefix>/operator/<id>/command | command/reply
 <prefix>/drone/<id>/mission | capture
+<prefix>/drone/<id>/owner/<zid>      (a liveliness token: the bridge flying the drone)
 <prefix>/status
 ```
 
@@ -18,6 +20,7 @@ from typing import Literal
 
 HEADSET_STREAMS = ("gaze", "attention", "fixation", "mr_drone", "defect", "command", "command/reply")
 DRONE_STREAMS = ("mission", "capture")
+OPERATOR_STREAMS = ("command", "command/reply")
 _FORBIDDEN = set("/*$?#")
 
 
@@ -49,8 +52,8 @@ def validate_prefix(value: str) -> str:
 class KeyInfo:
     """What an incoming key is about."""
 
-    kind: Literal["headset", "drone", "status"]
-    id: str | None  # headset or drone id; None for status
+    kind: Literal["headset", "operator", "drone", "status"]
+    id: str | None  # headset, operator or drone id; None for status
     stream: str | None  # e.g. "gaze", "command/reply", "mission"; None for status
 
 
@@ -73,6 +76,15 @@ class Keys:
             raise ValueError(f"unknown drone stream {stream!r}")
         return f"{self.prefix}/drone/{validate_id(drone_id)}/{stream}"
 
+    def operator(self, operator_id: str, stream: str) -> str:
+        if stream not in OPERATOR_STREAMS:
+            raise ValueError(f"unknown operator stream {stream!r}")
+        return f"{self.prefix}/operator/{validate_id(operator_id)}/{stream}"
+
+    def drone_owner(self, drone_id: str, zid: str = "*") -> str:
+        """The liveliness token of the bridge that flies ``drone_id`` (``*``: any bridge's)."""
+        return f"{self.prefix}/drone/{validate_id(drone_id)}/owner/{zid}"
+
     @property
     def status(self) -> str:
         return f"{self.prefix}/status"
@@ -84,6 +96,10 @@ class Keys:
     @property
     def all_commands(self) -> str:
         return f"{self.prefix}/headset/*/command"
+
+    @property
+    def all_operator_commands(self) -> str:
+        return f"{self.prefix}/operator/*/command"
 
     @property
     def everything(self) -> str:
@@ -105,4 +121,6 @@ class Keys:
             return KeyInfo("headset", ident, stream)
         if kind == "drone" and stream in DRONE_STREAMS:
             return KeyInfo("drone", ident, stream)
+        if kind == "operator" and stream in OPERATOR_STREAMS:
+            return KeyInfo("operator", ident, stream)
         return None

@@ -25,6 +25,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import math
 import queue
 import threading
 import time
@@ -37,6 +38,7 @@ from bridge.config import BridgeConfig, DroneSettings
 from bridge.guards import SampleClockGuard
 from bridge.keys import Keys, validate_id
 from bridge.transport import Transport
+from pipeline.frames import to_paper
 from pipeline.wire import event_to_wire
 
 log = logging.getLogger(__name__)
@@ -50,6 +52,12 @@ MAX_COMMAND_BYTES = 4096
 MAX_DEFECT_ID = 2**63 - 1  # what SQLite and JSON encoders hold
 WORKER_LANES = 4  # pipeline threads shared by all headsets (the GIL makes more of no use)
 INLINE_MAX_SAMPLES = 16  # a payload up to this many samples, nothing queued before it: run on the Zenoh thread
+BYTES_PER_TOKEN = 512  # a payload costs at least its size / this many tokens (a sample is ~310 bytes)
+INSPECTOR_UPDATE_S = 0.1  # stream time between two live inspector positions handed to the mission
+STATUS_LIST_MAX = 32  # a headset's status lists at most this many pending and submitted targets
+SUBMITTED_REMEMBERED = 4096  # per headset: decisions kept (for confirm replies and revisions)
+REVISION_TOLERANCE_M = 0.25  # a revision within this of the confirmed camera position folds in
+REVISION_TOLERANCE_DEG = 5.0  # ... and within this of its pan and tilt
 _STOP = object()
 
 
@@ -70,9 +78,15 @@ class TokenBucket:
         elapsed = max(0.0, now_s - self.updated_s)
         self.tokens = min(self.capacity, self.tokens + elapsed * self.rate_per_s)
         self.updated_s = now_s
-        allowed = min(n, int(self.tokens))
+        allowed = max(0, min(n, int(self.tokens)))
         self.tokens -= allowed
         return allowed
+
+    def charge(self, n: float, now_s: float) -> None:
+        """Consume ``n`` tokens for work that passes nothing on (rejected items); the bucket
+        may go into debt down to minus its capacity, so a sender of junk waits that much longer."""
+        self.take(0, now_s)
+        self.tokens = max(-self.capacity, self.tokens - n)
 
     def empty(self, now_s: float) -> bool:
         """True when not one sample may pass now (refills first, consumes nothing)."""
@@ -108,6 +122,7 @@ class Command:
     id: str
     command: str
     defect_id: int | None
+    headset: str | None = None  # which headset's targets or drone (an operator's commands name it)
 
 
 def parse_command(payload: bytes) -> tuple[Command | None, str | None, str | None]:
@@ -138,7 +153,15 @@ def parse_command(payload: bytes) -> tuple[Command | None, str | None, str | Non
             return None, f"'{name}' needs 'defect_id', a defect id >= 0", cid
     elif defect_id is not None and (type(defect_id) is not int or abs(defect_id) > MAX_DEFECT_ID):
         return None, "'defect_id' must be an integer when given", cid
-    return Command(cid, name, defect_id), None, cid
+    headset = doc.get("headset")
+    if headset is not None:
+        try:
+            usable = isinstance(headset, str) and bool(validate_id(headset)) and headset.isprintable() and _encodable(headset)
+        except ValueError:
+            usable = False
+        if not usable:
+            return None, "'headset' must be a headset id", cid
+    return Command(cid, name, defect_id, headset), None, cid
 
 
 def _encodable(text: str) -> bool:
@@ -192,6 +215,32 @@ def command_reply(cid: str | None, name: Any, defect_id: Any, accepted: bool, re
 
 def _add(counts: dict[str, int], reason: str, n: int = 1) -> None:
     counts[reason] = counts.get(reason, 0) + n
+
+
+def _angle_deg(a: float) -> float:
+    """``a`` wrapped into [-180, 180)."""
+    return (a + 180.0) % 360.0 - 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class ConfirmedPose:
+    """The camera pose (H) an operator confirmed for a defect: what revisions are held to."""
+
+    position_m: tuple[float, float, float]
+    pan_deg: float
+    tilt_deg: float
+
+    @classmethod
+    def of(cls, defect: Any) -> ConfirmedPose:
+        pose = defect.pose
+        return cls(tuple(pose.position_m), pose.pan_deg, pose.tilt_deg)
+
+
+@dataclass(frozen=True, slots=True)
+class _InspectorUpdate:
+    """A live inspector position for the lane to hand to the mission."""
+
+    eye_m: tuple[float, float, float]
 
 
 # --------------------------------------------------------------------------- drones
@@ -266,6 +315,7 @@ class HeadsetWorker:
         self.id = headset_id
         self.frame = cfg.headset(headset_id).frame
         self.drone_id = cfg.drone_for(headset_id)
+        self.listed = cfg.listed(headset_id)  # in [[headsets]]: never expires
         link = runtime.drones.get(self.drone_id) if self.drone_id else None
         first_defect_id = link.journal.next_defect_id(headset_id) if link else 0
         self.pipeline = Pipeline(cfg.pipeline, frame=self.frame, first_defect_id=first_defect_id)
@@ -279,14 +329,15 @@ class HeadsetWorker:
         self._clock_guard = SampleClockGuard(cfg.runtime.max_time_jump_s)  # the thread running the pipeline
         self._event_keys: dict[str, str] = {}  # event type -> its key for this headset
         self._run_lock = threading.Lock()  # one pipeline step at a time, whichever thread runs it
-        self.eye_m: tuple[float, float, float] | None = None  # H: the latest fixation's eye position
+        self.eye_m: tuple[float, float, float] | None = None  # H: the inspector's latest eye position
         self.lock = threading.Lock()  # counters/rate from the Zenoh thread, status readers, confirmations
         self._pipeline_stats: dict = {}
         self._level = "scanning"
         self.pending: dict[int, Any] = {}  # defect id -> DefectEstimate awaiting confirm/reject
         self.submitted: dict[int, dict] = {}  # defect id -> the mission's decision (wire dict)
         self.rejected_by_operator: set[int] = set()
-        self.replies: collections.OrderedDict[str, dict] = collections.OrderedDict()
+        self.confirmed: dict[int, ConfirmedPose] = {}  # defect id -> the pose the operator confirmed
+        self._inspector_t_s = -math.inf  # stream time of the last inspector position handed on
         log.info("headset seen id=%s frame=%s drone=%s", headset_id, self.frame, self.drone_id or "-")
 
     # -- Zenoh thread
@@ -308,8 +359,16 @@ class HeadsetWorker:
         decoded = decode_gaze(payload, max_payload_bytes=limits.max_payload_bytes, max_batch=limits.max_batch_samples)
         samples = decoded.samples
         with self.lock:
+            rejected = 0
             for reason, n in decoded.rejected.items():
                 _add(self.counters.rejected, reason, n)
+                rejected += n
+            # what was decoded and passed nothing on costs the sender too: each rejected item,
+            # and the size of a decoded payload beyond what its samples account for
+            decoded_bytes = len(payload) if len(payload) <= limits.max_payload_bytes else 0
+            overhead = max(rejected, -(-decoded_bytes // BYTES_PER_TOKEN) - len(samples))
+            if overhead > 0:
+                self._bucket.charge(overhead, now_s)
             allowed = self._bucket.take(len(samples), now_s)
             if allowed < len(samples):
                 self.counters.rate_limited += len(samples) - allowed
@@ -355,6 +414,7 @@ class HeadsetWorker:
         except Exception:  # noqa: BLE001 -- a pipeline bug must not kill the lane
             log.exception("pipeline failed headset=%s; batch of %d samples dropped", self.id, len(samples))
             events, stats = [], self._pipeline_stats
+        self._track_inspector(samples, inline)
         published = 0
         try:
             for event in events:
@@ -370,13 +430,38 @@ class HeadsetWorker:
                 self.counters.events_published += published
                 self._queued -= len(payloads)
 
+    def _track_inspector(self, samples: list, inline: bool) -> None:
+        """The inspector's eyes (H) from the newest valid sample of the batch, handed to the
+        mission at most every ``INSPECTOR_UPDATE_S`` of stream time."""
+        for s in reversed(samples):
+            if s.valid and isinstance(s.t_s, (int, float)) and all(isinstance(v, (int, float)) and math.isfinite(v) for v in s.origin):
+                if s.t_s >= self._inspector_t_s + INSPECTOR_UPDATE_S or s.t_s < self._inspector_t_s:
+                    self._inspector_t_s = s.t_s
+                    self._update_inspector(to_paper(self.frame, s.origin), inline)
+                return
+
+    def _update_inspector(self, eye_m: tuple[float, float, float], inline: bool) -> None:
+        self.eye_m = eye_m
+        if inline:  # on the Zenoh thread: the mission is called from the lane
+            self._lane.put((self, _InspectorUpdate(eye_m), None))
+        else:
+            self.inspector_to_mission(eye_m)
+
+    def inspector_to_mission(self, eye_m: tuple[float, float, float] | None) -> None:
+        """``Mission.update_inspector`` of this headset's drone (lane thread), where the
+        mission has it."""
+        link = self.runtime.drones.get(self.drone_id) if self.drone_id else None
+        update = getattr(link.mission, "update_inspector", None) if link is not None else None
+        if update is not None:
+            update(self.id, eye_m)
+
     def _handle(self, event: Any, inline: bool = False) -> None:
         key = self._event_keys.get(event.type)
         if key is None:
             key = self._event_keys[event.type] = self.runtime.keys.headset(self.id, event.type)
         self.runtime.publish(key, event_to_wire(event, self.frame))
         if event.type == "fixation":
-            self.eye_m = event.fixation.origin_m
+            self._update_inspector(tuple(event.fixation.origin_m), inline)
         elif event.type == "attention" and event.changed:
             self._level = event.level
             log.info("attention headset=%s level=%s previous=%s", self.id, event.level, event.previous_level)
@@ -387,6 +472,15 @@ class HeadsetWorker:
                 self._on_defect(event)
 
     def _on_defect(self, event: Any) -> None:
+        """A defect estimate or a revision of one: to the operator's confirmation or the mission.
+
+        Under ``operator``, a revision folds in (goes to the mission without a new confirmation)
+        only when the mission accepted the confirmed revision and the new camera pose is within
+        ``REVISION_TOLERANCE_M`` / ``REVISION_TOLERANCE_DEG`` of the *confirmed* one (so small
+        steps cannot creep away from it). Any other revision, of a target refused by the
+        mission, captured, being flown, or moved further, is a new placed MR drone: it waits for
+        a confirm (docs/security.md).
+        """
         defect = event.defect
         did = defect.defect_id
         log.info(
@@ -396,11 +490,26 @@ class HeadsetWorker:
         with self.lock:
             if did in self.rejected_by_operator:
                 return
-            if self.runtime.config.confirmation == "operator" and did not in self.submitted:
+            if self.runtime.config.confirmation == "operator" and not self._folds_in(did, defect):
                 self.pending[did] = defect
-                log.info("target awaiting confirmation headset=%s defect_id=%d", self.id, did)
+                log.info("target awaiting confirmation headset=%s defect_id=%d revision=%d", self.id, did, defect.revision)
                 return
         self.runtime.submit(self, defect)
+
+    def _folds_in(self, did: int, defect: Any) -> bool:
+        """Whether a revision may go to the mission on its confirmed revision's confirmation."""
+        from missions.target import InspectionTarget
+
+        decision = self.submitted.get(did)
+        confirmed = self.confirmed.get(did)
+        if decision is None or confirmed is None or not decision.get("accepted"):
+            return False
+        if self.runtime.captured(InspectionTarget.make_id(self.id, did)):
+            return False
+        pose = defect.pose
+        moved_m = math.dist(tuple(pose.position_m), confirmed.position_m)
+        turned_deg = max(abs(_angle_deg(pose.pan_deg - confirmed.pan_deg)), abs(pose.tilt_deg - confirmed.tilt_deg))
+        return moved_m <= REVISION_TOLERANCE_M and turned_deg <= REVISION_TOLERANCE_DEG
 
     # -- status (any thread)
 
@@ -425,12 +534,19 @@ class HeadsetWorker:
                 "events_published": c.events_published,
                 "pipeline": stats,
                 "level": self._level,
-                "pending_confirmation": sorted(self.pending),
-                "submitted": {str(k): v for k, v in self.submitted.items()},
+                "pending_confirmation": sorted(self.pending)[-STATUS_LIST_MAX:],
+                "pending_count": len(self.pending),
+                "submitted": {str(k): self.submitted[k] for k in list(self.submitted)[-STATUS_LIST_MAX:]},
+                "submitted_count": len(self.submitted),
             }
 
 
 # --------------------------------------------------------------------------- runtime
+
+
+Identity = tuple[str, str]  # ("headset" | "operator", id): who sent a command, where it is answered
+CLAIM_QUERY_S = 1.0  # how long a bridge asks who owns a drone before it claims it
+CLAIM_SETTLE_S = 0.3  # after claiming, how long it waits to see a bridge that claimed at once
 
 
 class BridgeRuntime:
@@ -446,20 +562,33 @@ class BridgeRuntime:
         self._lanes: list[queue.SimpleQueue] = []  # started with the first headset
         self._lane_threads: list[threading.Thread] = []
         self._gaze_routes: dict[str, HeadsetWorker] = {}  # gaze key -> admitted headset, skips parsing
-        self._commands: queue.Queue = queue.Queue(maxsize=1024)
+        # commands: per identity, aborts and the rest, each at most [runtime] command_queue deep
+        self._commands_cv = threading.Condition()
+        self._command_queues: dict[Identity, tuple[collections.deque, collections.deque]] = {}
+        self._command_seq = 0
+        self._commands_closing = False
+        self._replies: dict[Identity, collections.OrderedDict[str, dict]] = {}
         self._command_thread: threading.Thread | None = None
         self._started_s = time.monotonic()
         self._started = False
         self._stopping = False
         self._commands_refused = 0
         self._commands_dropped = 0
+        self._commands_unlisted = 0  # on keys of headsets or operators not configured: ignored
         self._ignored_keys = 0  # samples on keys with an unusable headset id
-        self._headsets_refused = 0  # samples and commands of headsets over max_headsets
+        self._headsets_refused = 0  # unlisted headsets' payloads and commands, not admitted
+        self._headsets_expired = 0
+        self._standby: dict[str, str] = {}  # drone id -> why this bridge does not fly it
+        self._standby_payloads = 0  # gaze of headsets whose drone another bridge flies
+        self._owner_tokens: dict[str, Any] = {}
+        self._captured: set[str] = set()  # target ids photographed (from the missions' events)
+        self._drones_lock = threading.Lock()
 
     # -- lifecycle
 
     def start(self) -> None:
-        """Open the session, start each drone's mission, then listen for gaze and commands."""
+        """Open the session, claim and start each drone's mission (or stand by for a drone that
+        another bridge flies), then listen for gaze and commands."""
         if self._started:
             return
         self._started = True
@@ -467,22 +596,79 @@ class BridgeRuntime:
             self.transport = Transport.open(self.config.zenoh)
         try:
             for settings in self.config.drones:
-                link = build_drone(settings, self._mission_event_handler(settings.id))
-                self.drones[settings.id] = link
-                link.mission.start()
-                log.info("mission started drone=%s adapter=%s url=%s", settings.id, settings.adapter, settings.url)
+                if self._claim(settings.id):
+                    self._start_drone(settings)
+                else:
+                    self._stand_by(settings)
             self._command_thread = threading.Thread(target=self._command_loop, name="bridge-commands", daemon=True)
             self._command_thread.start()
             self.transport.queryable(self.keys.status, self._on_status_query)
             self.transport.subscribe(self.keys.all_commands, self._on_command_sample)
+            self.transport.subscribe(self.keys.all_operator_commands, self._on_command_sample)
             self.transport.subscribe(self.keys.all_gaze, self._on_gaze_sample)
         except BaseException:
             self.stop()
             raise
         log.info(
-            "bridge running prefix=%s confirmation=%s drones=%s",
-            self.config.prefix, self.config.confirmation, ",".join(self.drones) or "-",
+            "bridge running prefix=%s confirmation=%s drones=%s standby=%s",
+            self.config.prefix, self.config.confirmation, ",".join(self.drones) or "-", ",".join(self._standby) or "-",
         )  # fmt: skip
+
+    def _start_drone(self, settings: DroneSettings) -> None:
+        link = build_drone(settings, self._mission_event_handler(settings.id))
+        with self._drones_lock:
+            self.drones[settings.id] = link
+            self._standby.pop(settings.id, None)
+        link.mission.start()
+        log.info("mission started drone=%s adapter=%s url=%s", settings.id, settings.adapter, settings.url)
+
+    # -- who flies a drone: one liveliness token per drone
+
+    def _claim(self, drone_id: str) -> bool:
+        """Declare this bridge the owner of ``drone_id`` unless another bridge is; True when it is
+        ours. Two bridges claiming at once both see both tokens: the smaller Zenoh id keeps it."""
+        assert self.transport is not None
+        pattern = self.keys.drone_owner(drone_id)
+        mine = self.keys.drone_owner(drone_id, self.transport.zid)
+        others = [k for k in self.transport.liveliness_keys(pattern, CLAIM_QUERY_S) if k != mine]
+        if others:
+            self._standby[drone_id] = f"flown by the bridge of {others[0]}"
+            return False
+        token = self.transport.liveliness_token(mine)
+        time.sleep(CLAIM_SETTLE_S)
+        others = [k for k in self.transport.liveliness_keys(pattern, CLAIM_QUERY_S) if k != mine]
+        if any(k.rsplit("/", 1)[-1] < self.transport.zid for k in others):
+            self.transport.undeclare(token)
+            self._standby[drone_id] = f"claimed at the same time by the bridge of {min(others)}"
+            return False
+        self._owner_tokens[drone_id] = token
+        return True
+
+    def _stand_by(self, settings: DroneSettings) -> None:
+        """Stay off ``settings``' drone (no MAVLink link, no journal) until its owner's token
+        goes away, then take it over."""
+        assert self.transport is not None
+        log.warning(
+            "drone=%s is %s: standing by (no MAVLink connection, its headsets' gaze is not run); "
+            "taking over when that bridge stops", settings.id, self._standby[settings.id],
+        )  # fmt: skip
+
+        def on_owner(sample: Any) -> None:
+            if str(sample.kind).endswith("DELETE") and settings.id in self._standby and not self._stopping:
+                threading.Thread(target=self._take_over, args=(settings,), name=f"takeover-{settings.id}", daemon=True).start()
+
+        self.transport.liveliness_subscribe(self.keys.drone_owner(settings.id), on_owner)
+
+    def _take_over(self, settings: DroneSettings) -> None:
+        with self._drones_lock:
+            if settings.id in self.drones or self._stopping:
+                return
+        try:
+            if self._claim(settings.id):
+                log.warning("drone=%s: its owner's token went away; this bridge takes it over", settings.id)
+                self._start_drone(settings)
+        except Exception:  # noqa: BLE001 -- stay standing by, say why
+            log.exception("take-over failed drone=%s", settings.id)
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Stop listening, drain nothing more, stop each mission holding, flush journals, close."""
@@ -497,9 +683,13 @@ class BridgeRuntime:
         for thread in threads:
             thread.join(timeout_s)
         if self._command_thread is not None:
-            self._commands.put(_STOP)
+            with self._commands_cv:
+                self._commands_closing = True
+                self._commands_cv.notify_all()
             self._command_thread.join(timeout_s)
-        for link in self.drones.values():
+        with self._drones_lock:
+            links = list(self.drones.values())
+        for link in links:
             try:
                 link.mission.stop(hold=True)
             except Exception:  # noqa: BLE001 -- keep stopping the others
@@ -511,7 +701,7 @@ class BridgeRuntime:
                     log.exception("close failed drone=%s", link.id)
             log.info("mission stopped drone=%s (vehicle holding, journal flushed)", link.id)
         if self.transport is not None:
-            self.transport.close()
+            self.transport.close()  # also undeclares the owner tokens: a standby bridge takes over
         log.info("bridge stopped")
 
     # -- publishing
@@ -525,11 +715,19 @@ class BridgeRuntime:
 
         def on_event(event: Any) -> None:
             wire = event.to_wire()
+            if event.kind == "capture":
+                target_id = wire.get("data", {}).get("target_id")
+                if isinstance(target_id, str):
+                    self._captured.add(target_id)
             self.publish(self.keys.drone(drone_id, event.key_suffix), wire)
             if event.kind != "telemetry":
                 log.info("mission drone=%s kind=%s %s", drone_id, event.kind, _kv(wire.get("data", {})))
 
         return on_event
+
+    def captured(self, target_id: str) -> bool:
+        """True once a capture of ``target_id`` was reported by its mission."""
+        return target_id in self._captured
 
     # -- gaze
 
@@ -549,6 +747,9 @@ class BridgeRuntime:
                 if worker is None:
                     return
                 self._gaze_routes[key] = worker  # bounded: admitted headsets only
+            if worker.drone_id in self._standby:
+                self._standby_payloads += 1
+                return
             worker.offer(sample.payload.to_bytes(), now)
         except Exception:  # noqa: BLE001 -- the Zenoh callback must never raise
             log.exception("gaze handling failed key=%s", key)
@@ -565,23 +766,51 @@ class BridgeRuntime:
         return usable
 
     def _worker(self, headset_id: str, now_s: float) -> HeadsetWorker | None:
-        """The headset's worker, started on first sight; None for a new headset over
-        ``[runtime] max_headsets`` (headsets listed in ``[[headsets]]`` are always admitted), so
-        samples on ever new ids cannot grow threads and memory without bound."""
+        """The headset's worker, started on first sight. A headset listed in ``[[headsets]]``
+        always has one. An unlisted one gets none (counted in ``headsets_refused``) unless
+        ``[runtime] allow_unlisted_headsets``; then at most ``max_headsets`` at once, and a slot
+        idle for ``unlisted_idle_s`` is freed for a new id, so ever new ids cannot hold every
+        slot nor grow threads and memory without bound."""
         worker = self._headsets.get(headset_id)
-        if worker is None:
-            with self._headsets_lock:
-                worker = self._headsets.get(headset_id)
-                if worker is None:
-                    listed = any(h.id == headset_id for h in self.config.headsets)
-                    if not listed and len(self._headsets) >= self.config.runtime.max_headsets:
+        if worker is not None:
+            return worker
+        listed = self.config.listed(headset_id)
+        if not listed and not self.config.runtime.allow_unlisted_headsets:
+            self._headsets_refused += 1
+            if self._headsets_refused == 1:
+                log.warning("headset=%s ignored: not in [[headsets]] (counted in the status as headsets_refused)", headset_id)
+            return None
+        with self._headsets_lock:
+            worker = self._headsets.get(headset_id)
+            if worker is None:
+                if not listed and self._unlisted_count() >= self.config.runtime.max_headsets:
+                    self._expire_idle(now_s)
+                    if self._unlisted_count() >= self.config.runtime.max_headsets:
                         self._headsets_refused += 1
                         if self._headsets_refused == 1:
-                            log.warning("headset=%s refused: max_headsets=%d reached", headset_id, self.config.runtime.max_headsets)
+                            log.warning("headset=%s refused: max_headsets=%d unlisted headsets active", headset_id, self.config.runtime.max_headsets)
                         return None
-                    worker = HeadsetWorker(self, headset_id, now_s, self._lane(len(self._headsets)))
-                    self._headsets[headset_id] = worker
+                worker = HeadsetWorker(self, headset_id, now_s, self._lane(len(self._headsets)))
+                worker.listed = listed
+                self._headsets[headset_id] = worker
         return worker
+
+    def _unlisted_count(self) -> int:
+        return sum(1 for w in self._headsets.values() if not w.listed)
+
+    def _expire_idle(self, now_s: float) -> None:
+        """Free the slots of unlisted headsets idle for ``unlisted_idle_s`` (headsets lock held)."""
+        idle_s = self.config.runtime.unlisted_idle_s
+        for hid, w in list(self._headsets.items()):
+            if not w.listed and now_s - w.last_seen_s >= idle_s and not w._queued:
+                del self._headsets[hid]
+                for key in [k for k, v in self._gaze_routes.items() if v is w]:
+                    del self._gaze_routes[key]
+                with self._commands_cv:
+                    self._command_queues.pop(("headset", hid), None)
+                    self._replies.pop(("headset", hid), None)
+                self._headsets_expired += 1
+                log.info("headset=%s expired after %.0f s idle (unlisted)", hid, now_s - w.last_seen_s)
 
     def _lane(self, index: int) -> queue.SimpleQueue:
         """The lane a new headset is bound to (round robin); starts the lanes on first use.
@@ -597,15 +826,25 @@ class BridgeRuntime:
 
     # -- targets
 
+    def _link(self, worker: HeadsetWorker) -> tuple[DroneLink | None, str]:
+        """The drone link of ``worker``'s headset, or None and why there is none."""
+        if worker.drone_id is None:
+            return None, f"no drone configured for headset {worker.id!r}"
+        link = self.drones.get(worker.drone_id)
+        if link is None:
+            why = self._standby.get(worker.drone_id, "not started")
+            return None, f"drone {worker.drone_id!r} is not flown by this bridge: {why}"
+        return link, ""
+
     def submit(self, worker: HeadsetWorker, defect: Any) -> dict:
         """Hand one defect of ``worker``'s headset to its drone's mission; the decision as a dict."""
         from missions.target import InspectionTarget
 
-        link = self.drones.get(worker.drone_id) if worker.drone_id else None
+        link, why = self._link(worker)
         if link is None:
-            decision = {"accepted": False, "reason": f"no drone configured for headset {worker.id!r}"}
+            decision = {"accepted": False, "reason": why}
         else:
-            # where the inspector is now (their latest fixation), for the envelope's keep-out
+            # where the inspector is now (their latest eye position), for the envelope's keep-out
             target = InspectionTarget.from_defect(worker.id, defect, worker.eye_m)
             try:
                 decision = _decision_to_wire(link.mission.submit(target))
@@ -613,82 +852,143 @@ class BridgeRuntime:
                 log.exception("submit failed headset=%s defect_id=%d", worker.id, defect.defect_id)
                 decision = {"accepted": False, "reason": f"mission error: {e}"}
         decision["drone"] = worker.drone_id
+        decision["revision"] = defect.revision
         with worker.lock:
+            worker.submitted.pop(defect.defect_id, None)  # re-inserted last: the status keeps the newest
             worker.submitted[defect.defect_id] = decision
             worker.pending.pop(defect.defect_id, None)
+            while len(worker.submitted) > SUBMITTED_REMEMBERED:
+                worker.submitted.pop(next(iter(worker.submitted)))
         log.info(
-            "target submitted headset=%s defect_id=%d drone=%s accepted=%s reason=%s",
-            worker.id, defect.defect_id, worker.drone_id or "-", decision.get("accepted"), decision.get("reason") or "-",
+            "target submitted headset=%s defect_id=%d revision=%d drone=%s accepted=%s reason=%s",
+            worker.id, defect.defect_id, defect.revision, worker.drone_id or "-", decision.get("accepted"), decision.get("reason") or "-",
         )  # fmt: skip
         return decision
 
     # -- commands
 
     def _on_command_sample(self, sample: Any) -> None:
-        info = self.keys.parse(str(sample.key_expr))
-        if info is None or info.kind != "headset" or info.stream != "command" or not self._usable_id(info.id):
-            return
+        """A command from a configured headset or operator is queued (aborts apart); anyone
+        else's is counted and dropped here, before it is even parsed."""
         try:
-            self._commands.put_nowait((info.id, sample.payload.to_bytes()))
-        except queue.Full:
-            self._commands_dropped += 1
-            log.warning("command queue full; command from headset=%s dropped", info.id)
+            info = self.keys.parse(str(sample.key_expr))
+            if info is None or info.stream != "command" or not self._usable_id(info.id):
+                return
+            identity: Identity = (info.kind, info.id)  # type: ignore[assignment]
+            if info.kind == "operator":
+                if not self.config.is_operator(info.id):  # type: ignore[arg-type]
+                    self._commands_unlisted += 1
+                    return
+            elif not self.config.admits(info.id):  # type: ignore[arg-type]
+                self._commands_unlisted += 1
+                return
+            elif self._worker(info.id, time.monotonic()) is None:  # type: ignore[arg-type]
+                return  # an unlisted headset without a slot (counted)
+            self._enqueue_command(identity, sample.payload.to_bytes())
+        except Exception:  # noqa: BLE001 -- the Zenoh callback must never raise
+            log.exception("command handling failed key=%s", sample.key_expr)
+
+    def _enqueue_command(self, identity: Identity, payload: bytes) -> None:
+        parsed = parse_command(payload)
+        abort = parsed[0] is not None and parsed[0].command == "abort"
+        with self._commands_cv:
+            aborts, others = self._command_queues.setdefault(identity, (collections.deque(), collections.deque()))
+            q = aborts if abort else others
+            if len(q) >= self.config.runtime.command_queue:
+                self._commands_dropped += 1
+                log.warning("command queue of %s=%s full; command dropped", *identity)
+                return
+            self._command_seq += 1
+            q.append((self._command_seq, payload, parsed))
+            self._commands_cv.notify()
+
+    def _next_commands(self) -> list[tuple[int, Identity, bytes, tuple]] | None:
+        """Everything queued, in arrival order (None once stopping and empty)."""
+        with self._commands_cv:
+            while True:
+                batch = []
+                for identity, queues in self._command_queues.items():
+                    for q in queues:
+                        batch += [(seq, identity, payload, parsed) for seq, payload, parsed in q]
+                        q.clear()
+                if batch:
+                    return sorted(batch, key=lambda item: item[0])
+                if self._commands_closing:
+                    return None
+                self._commands_cv.wait()
 
     def _command_loop(self) -> None:
         """Run commands in ``abort_first`` order of everything queued at the time."""
         while True:
-            batch = [self._commands.get()]
-            while True:
-                try:
-                    batch.append(self._commands.get_nowait())
-                except queue.Empty:
-                    break
-            stop = _STOP in batch
-            items = [item for item in batch if item is not _STOP]
-            parsed = [parse_command(payload) for _, payload in items]
-            order = abort_first([(self.config.drone_for(h), c.command if c else None) for (h, _), (c, _, _) in zip(items, parsed)])
+            items = self._next_commands()
+            if items is None:
+                return
+            order = abort_first([(self._command_drone(identity, parsed[0]), parsed[0].command if parsed[0] else None)
+                                 for _, identity, _, parsed in items])  # fmt: skip
             for index, superseded_by in order:
-                headset_id, payload = items[index]
-                by = None if superseded_by is None else parsed[superseded_by][2]
+                _, identity, payload, _ = items[index]
+                by = None if superseded_by is None else items[superseded_by][3][2]
+                kind, ident = identity
                 try:
-                    reply = self.handle_command(headset_id, payload, superseded_by=by)
+                    if kind == "operator":
+                        reply = self.handle_command(None, payload, superseded_by=by, operator=ident)
+                    else:
+                        reply = self.handle_command(ident, payload, superseded_by=by)
                 except Exception as e:  # noqa: BLE001
-                    log.exception("command failed headset=%s", headset_id)
+                    log.exception("command failed %s=%s", kind, ident)
                     reply = command_reply(None, None, None, False, f"internal error: {e}")
                 try:
-                    self.publish(self.keys.headset(headset_id, "command/reply"), reply)
+                    key = self.keys.operator(ident, "command/reply") if kind == "operator" else self.keys.headset(ident, "command/reply")
+                    self.publish(key, reply)
                 except Exception:  # noqa: BLE001 -- the command thread must outlive any one reply
-                    log.exception("command reply failed headset=%s", headset_id)
-            if stop:
-                return
+                    log.exception("command reply failed %s=%s", kind, ident)
 
-    def handle_command(self, headset_id: str, payload: bytes, superseded_by: str | None = None) -> dict:
-        """Execute one command payload once per id; a repeated id gets the first reply again.
-        ``superseded_by``: the id of an abort queued after it, which wins (not executed)."""
+    def _command_drone(self, identity: Identity, command: Command | None) -> str | None:
+        headset = (command.headset if command else None) if identity[0] == "operator" else identity[1]
+        return self.config.drone_for(headset) if headset else None
+
+    def handle_command(self, headset_id: str | None, payload: bytes, superseded_by: str | None = None, operator: str | None = None) -> dict:
+        """Execute one command payload once per id and sender; a repeated id gets the first reply
+        again. A headset commands its own targets and drone; an operator (``operator``) names
+        the headset in the payload. ``superseded_by``: the id of an abort queued after it, which
+        wins (not executed)."""
         command, reason, cid = parse_command(payload)
-        worker = self._worker(headset_id, time.monotonic())
-        if worker is None:
-            self._commands_refused += 1
-            return command_reply(cid, None, None, False, f"headset {headset_id!r} not admitted: max_headsets reached")
+        identity: Identity = ("operator", operator) if operator is not None else ("headset", headset_id or "")
+        if command is not None:
+            if operator is not None:
+                headset_id = command.headset
+                if headset_id is None:
+                    command, reason = None, "an operator's command names its 'headset'"
+            elif command.headset not in (None, headset_id):
+                command, reason = None, f"'headset' {command.headset!r} is not this key's headset"
         if command is None:
             self._commands_refused += 1
-            log.info("command refused headset=%s id=%s reason=%s", headset_id, cid, reason)
+            log.info("command refused %s=%s id=%s reason=%s", *identity, cid, reason)
             return command_reply(cid, None, None, False, reason)
-        with worker.lock:
-            earlier = worker.replies.get(command.id)
+        worker = self._worker(headset_id, time.monotonic()) if self.config.admits(headset_id) else None  # type: ignore[arg-type]
+        if worker is None:
+            self._commands_refused += 1
+            why = "not admitted: max_headsets reached" if self.config.admits(headset_id) else "not in [[headsets]]"  # type: ignore[arg-type]
+            return command_reply(cid, command.command, command.defect_id, False, f"headset {headset_id!r} {why}")
+        with self._commands_cv:
+            replies = self._replies.setdefault(identity, collections.OrderedDict())
+            earlier = replies.get(command.id)
         if earlier is not None:
             return {**earlier, "repeated": True}
         if superseded_by is not None:
             reply = command_reply(command.id, command.command, command.defect_id, False, f"superseded by abort {superseded_by!r}")
         else:
+            worker.last_seen_s = time.monotonic()
             reply = self._execute(worker, command)
-        with worker.lock:
-            worker.replies[command.id] = reply
-            while len(worker.replies) > self.config.runtime.command_ids_remembered:
-                worker.replies.popitem(last=False)
+        if operator is not None:
+            reply["headset"] = headset_id
+        with self._commands_cv:
+            replies[command.id] = reply
+            while len(replies) > self.config.runtime.command_ids_remembered:
+                replies.popitem(last=False)
         log.info(
-            "command headset=%s id=%s command=%s defect_id=%s status=%s reason=%s",
-            headset_id, command.id, command.command, command.defect_id, reply["status"], reply["reason"] or "-",
+            "command %s=%s headset=%s id=%s command=%s defect_id=%s status=%s reason=%s",
+            *identity, headset_id, command.id, command.command, command.defect_id, reply["status"], reply["reason"] or "-",
         )  # fmt: skip
         return reply
 
@@ -700,6 +1000,8 @@ class BridgeRuntime:
                 if defect is not None and c.command == "reject":
                     del worker.pending[c.defect_id]  # type: ignore[arg-type]
                     worker.rejected_by_operator.add(c.defect_id)  # type: ignore[arg-type]
+                if defect is not None and c.command == "confirm":
+                    worker.confirmed[c.defect_id] = ConfirmedPose.of(defect)  # type: ignore[index]
             if defect is None:
                 why = "already submitted to the mission" if done is not None else "no placed target with this defect_id"
                 return command_reply(c.id, c.command, c.defect_id, False, why)
@@ -707,25 +1009,31 @@ class BridgeRuntime:
                 return command_reply(c.id, c.command, c.defect_id, True, None)
             decision = self.submit(worker, defect)
             return command_reply(c.id, c.command, c.defect_id, bool(decision.get("accepted")), decision.get("reason"), decision=decision)
-        link = self.drones.get(worker.drone_id) if worker.drone_id else None
+        link, why = self._link(worker)
         if link is None:
-            return command_reply(c.id, c.command, c.defect_id, False, f"no drone configured for headset {worker.id!r}")
+            return command_reply(c.id, c.command, c.defect_id, False, why)
         accepted, reason = _command_result(link.mission.command(c.command))
         return command_reply(c.id, c.command, c.defect_id, accepted, reason)
 
     # -- status
 
     def status(self) -> dict:
-        """What ``<prefix>/status`` answers: headsets seen, rates, rejections, missions."""
+        """What ``<prefix>/status`` answers: headsets seen, rates, rejections, missions. Bounded:
+        at most ``max_headsets`` unlisted headsets, each with at most ``STATUS_LIST_MAX`` targets."""
         now = time.monotonic()
         with self._headsets_lock:
             workers = dict(self._headsets)
-        drones = {}
-        for did, link in self.drones.items():
+        drones: dict[str, Any] = {}
+        with self._drones_lock:
+            links = dict(self.drones)
+            standby = dict(self._standby)
+        for did, link in links.items():
             try:
                 drones[did] = link.mission.status()
             except Exception as e:  # noqa: BLE001
                 drones[did] = {"error": str(e)}
+        for did, why in standby.items():
+            drones[did] = {"state": "standby", "reason": why}
         return {
             "v": PAYLOAD_VERSION,
             "type": "status",
@@ -735,9 +1043,15 @@ class BridgeRuntime:
             "confirmation": self.config.confirmation,
             "headsets": {hid: w.status(now) for hid, w in sorted(workers.items())},
             "drones": drones,
-            "commands": {"refused_malformed": self._commands_refused, "dropped_queue_full": self._commands_dropped},
+            "commands": {
+                "refused_malformed": self._commands_refused,
+                "dropped_queue_full": self._commands_dropped,
+                "ignored_unlisted": self._commands_unlisted,
+            },
             "ignored_keys": self._ignored_keys,
             "headsets_refused": self._headsets_refused,
+            "headsets_expired": self._headsets_expired,
+            "standby_payloads": self._standby_payloads,
         }
 
     def _on_status_query(self, query: Any) -> None:
@@ -768,8 +1082,8 @@ def _run_lane(lane: queue.SimpleQueue) -> None:
                 stop = True
                 break
             worker, samples, arrived_s = item
-            if arrived_s is None:  # a defect event from a payload run on the Zenoh thread
-                _run_defect(worker, samples)
+            if arrived_s is None:  # a defect event or inspector position from the Zenoh thread
+                _run_deferred(worker, samples)
                 continue
             by_headset.setdefault(worker, []).append((samples, arrived_s))
         for worker, payloads in by_headset.items():
@@ -781,11 +1095,14 @@ def _run_lane(lane: queue.SimpleQueue) -> None:
             return
 
 
-def _run_defect(worker: HeadsetWorker, event: Any) -> None:
+def _run_deferred(worker: HeadsetWorker, item: Any) -> None:
     try:
-        worker._on_defect(event)
+        if isinstance(item, _InspectorUpdate):
+            worker.inspector_to_mission(item.eye_m)
+        else:
+            worker._on_defect(item)
     except Exception:  # noqa: BLE001 -- nor a mission error
-        log.exception("event handling failed headset=%s type=defect", worker.id)
+        log.exception("event handling failed headset=%s item=%s", worker.id, type(item).__name__)
 
 
 def _decision_to_wire(decision: Any) -> dict:

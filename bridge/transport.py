@@ -126,6 +126,35 @@ class Transport:
             self._declared.append(q)
         return q
 
+    @property
+    def zid(self) -> str:
+        return str(self.session.zid())
+
+    def liveliness_token(self, key: str) -> Any:
+        """Declare a liveliness token (undeclared by ``close`` or by the caller)."""
+        token = self.session.liveliness().declare_token(key)
+        with self._lock:
+            self._declared.append(token)
+        return token
+
+    def undeclare(self, entity: Any) -> None:
+        with self._lock:
+            if entity in self._declared:
+                self._declared.remove(entity)
+        entity.undeclare()
+
+    def liveliness_keys(self, key_expr: str, timeout_s: float) -> list[str]:
+        """The keys of the live tokens matching ``key_expr`` (waits at most ``timeout_s``)."""
+        replies = self.session.liveliness().get(key_expr, timeout=timeout_s)
+        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+
+    def liveliness_subscribe(self, key_expr: str, callback: Callable[[Any], None]) -> Any:
+        """``callback(sample)`` for each token appearing (PUT) or going away (DELETE)."""
+        sub = self.session.liveliness().declare_subscriber(key_expr, callback)
+        with self._lock:
+            self._declared.append(sub)
+        return sub
+
     def close(self) -> None:
         """Undeclare subscribers, queryables and publishers, then close the session."""
         with self._lock:

@@ -14,7 +14,15 @@ from collections.abc import Callable, Iterator
 from bridge.demo import free_tcp_port as free_port
 from sitl_fixtures.fake_px4.client import wait_for
 
-__all__ = ["Collect", "bridges", "demo_inspection_samples", "free_port", "transports", "wait_for"]
+__all__ = ["Collect", "bridges", "demo_inspection_samples", "free_port", "listed", "transports", "wait_for"]
+
+
+def listed(*headset_ids: str) -> tuple:
+    """``[[headsets]]`` entries for these ids (default frame and drone): the bridge only runs
+    and obeys headsets it lists."""
+    from bridge.config import HeadsetSettings
+
+    return tuple(HeadsetSettings(h) for h in headset_ids)
 
 
 class Collect:

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import pytest
 
-from sitl_fixtures.testing import Collect, bridges, demo_inspection_samples, free_port, transports, wait_for
+from sitl_fixtures.testing import Collect, bridges, demo_inspection_samples, free_port, listed, transports, wait_for
 
-__all__ = ["Collect", "free_port", "wait_for"]
+__all__ = ["Collect", "free_port", "listed", "wait_for"]
 
 
 @pytest.fixture

@@ -69,7 +69,7 @@ def test_run_fails_loudly_on_a_dead_endpoint_and_a_bad_config(tmp_path):
 def test_headset_sim_drives_a_separate_bridge_watched_by_monitor(tmp_path):
     port = free_port()
     config = tmp_path / "bridge.toml"
-    config.write_text(f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n[runtime]\nmax_samples_per_s = 5000\nburst_samples = 5000\n')
+    config.write_text(f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n[runtime]\nmax_samples_per_s = 5000\nburst_samples = 5000\n[[headsets]]\nid = "hl2-7"\n')
     bridge = subprocess.Popen([*CLI, "run", "--config", str(config)], stderr=subprocess.PIPE, text=True, env=ENV)
     monitor = None
     try:

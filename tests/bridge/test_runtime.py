@@ -16,7 +16,7 @@ from bridge.runtime import TokenBucket, parse_command
 from pipeline import Pipeline
 from pipeline.wire import event_to_wire
 
-from .conftest import Collect, wait_for
+from .conftest import Collect, listed, wait_for
 
 K = Keys()
 STREAMS = ("attention", "fixation", "mr_drone", "defect")
@@ -72,7 +72,7 @@ def test_malformed_commands_are_refused_with_a_reason(payload, reason):
 
 def test_bad_and_flooding_input_leaves_the_good_headsets_results_unchanged(bridge_factory, loopback, demo_samples):
     samples = demo_samples[:1800]  # 30 s of stream: scanning, focusing, inspecting
-    runtime, port = bridge_factory(runtime=RuntimeSettings(max_samples_per_s=600, burst_samples=600, max_batch_samples=64))
+    runtime, port = bridge_factory(runtime=RuntimeSettings(max_samples_per_s=600, burst_samples=600, max_batch_samples=64), headsets=listed("good", "flood"))
     listener = loopback(connect_ports=[port])
     got = Collect()
     listener.subscribe(f"{K.prefix}/headset/good/*", got)
@@ -140,7 +140,7 @@ def test_each_headset_has_its_own_pipeline_and_frame(bridge_factory, loopback, d
     openxr = [
         type(s)(s.t_s, _flip_z(s.origin), _flip_z(s.direction), _flip_z(s.hit), _flip_z(s.normal), s.valid) for s in samples
     ]
-    runtime, port = bridge_factory(headsets=(HeadsetSettings("xr", frame="openxr"),))
+    runtime, port = bridge_factory(headsets=(HeadsetSettings("xr", frame="openxr"), HeadsetSettings("unity1")))
     listener = loopback(connect_ports=[port])
     got = Collect()
     listener.subscribe(f"{K.prefix}/headset/**", got)
@@ -163,7 +163,7 @@ def _flip_z(v):
 
 
 def test_status_queryable_answers_over_zenoh(bridge_factory, loopback, demo_samples):
-    runtime, port = bridge_factory()
+    runtime, port = bridge_factory(headsets=listed("hl2-9"))
     client = loopback(connect_ports=[port])
     time.sleep(0.3)
     client.put(K.headset("hl2-9", "gaze"), encode_gaze(demo_samples[:120]))
@@ -185,7 +185,7 @@ def test_status_queryable_answers_over_zenoh(bridge_factory, loopback, demo_samp
 
 def test_command_replies_operator_policy(bridge_factory, loopback, demo_samples):
     fast = RuntimeSettings(max_samples_per_s=20_000, burst_samples=20_000)
-    runtime, port = bridge_factory(confirmation="operator", runtime=fast)
+    runtime, port = bridge_factory(confirmation="operator", runtime=fast, headsets=listed("hl2-1"))
     client = loopback(connect_ports=[port])
     replies = Collect()
     client.subscribe(K.headset("hl2-1", "command/reply"), replies)

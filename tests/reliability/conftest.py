@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from sitl_fixtures.testing import Collect, bridges, demo_inspection_samples, free_port, transports, wait_for
+from sitl_fixtures.testing import Collect, bridges, demo_inspection_samples, free_port, listed, transports, wait_for
 
-__all__ = ["CORPUS", "Collect", "corpus", "free_port", "generated_gaze", "wait_for"]
+__all__ = ["CORPUS", "Collect", "corpus", "free_port", "generated_gaze", "listed", "wait_for"]
 
 CORPUS = Path(__file__).parent / "corpus"
 

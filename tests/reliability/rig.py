@@ -9,6 +9,7 @@ import time
 from dataclasses import replace
 from typing import Any
 
+from bridge.config import OperatorSettings
 from bridge.demo import DEMO_DRONE, demo_config
 from bridge.keys import Keys
 from missions.config import MissionConfig
@@ -31,25 +32,33 @@ def wall_target(headset_id: str, defect_id: int, x_h: float, height_m: float) ->
     )  # fmt: skip
 
 
+OPERATOR = "ops"  # the operator identity rig.config lists
+
+
 def config(zenoh_port: int, autopilot_url: str, journal: str, *, confirmation: str = "operator", **mission: Any) -> Any:
-    """The demo bridge configuration (one drone ``d1``, pymavlink), with mission changes."""
+    """The demo bridge configuration (one drone ``d1``, pymavlink, the operator ``ops``), with
+    mission changes."""
     base = demo_config(zenoh_port, autopilot_url, "pymavlink", journal, 1.0)
     drone = base.drones[0]
     m = dict(journal_path=journal, resume_journal=True, transit_altitude_m=3.0, approach_distance_m=1.0)
     m.update(mission)
     drone = replace(drone, mission=MissionConfig(**m))
-    return replace(base, confirmation=confirmation, drones=(drone,))
+    return replace(base, confirmation=confirmation, drones=(drone,), operators=(OperatorSettings(OPERATOR),))
 
 
 class Operator:
-    """An operator's Zenoh session: commands with fresh ids, replies by id."""
+    """An operator's Zenoh session: commands with fresh ids about one headset's targets and
+    drone, replies by id. As the configured operator ``ops`` (its own key) unless
+    ``operator_id`` is None: then on the headset's own command key."""
 
-    def __init__(self, transport: Any, headset_id: str = "op") -> None:
+    def __init__(self, transport: Any, headset_id: str = "hl2-1", operator_id: str | None = OPERATOR) -> None:
         self.t = transport
         self.headset_id = headset_id
+        self.operator_id = operator_id
         self.replies: dict[str, dict] = {}
         self._n = 0
-        transport.subscribe(K.headset(headset_id, "command/reply"), self._on_reply)
+        self.key = K.operator(operator_id, "command") if operator_id else K.headset(headset_id, "command")
+        transport.subscribe(K.operator(operator_id, "command/reply") if operator_id else K.headset(headset_id, "command/reply"), self._on_reply)
 
     def _on_reply(self, sample: Any) -> None:
         doc = json.loads(sample.payload.to_bytes())
@@ -59,7 +68,10 @@ class Operator:
         if cid is None:
             self._n += 1
             cid = f"{command}-{self._n}"
-        self.t.put(K.headset(self.headset_id, "command"), json.dumps({"v": 1, "id": cid, "command": command, **extra}).encode())
+        doc = {"v": 1, "id": cid, "command": command, **extra}
+        if self.operator_id:
+            doc["headset"] = self.headset_id
+        self.t.put(self.key, json.dumps(doc).encode())
         return cid
 
     def wait_reply(self, cid: str, timeout_s: float = 15.0) -> dict:

@@ -11,11 +11,11 @@ import time
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bridge.runtime import _STOP, COMMANDS, BridgeRuntime, abort_first
+from bridge.runtime import COMMANDS, BridgeRuntime, abort_first
 from missions.journal import Journal
 
 from . import rig
-from .conftest import free_port, wait_for
+from .conftest import free_port, listed, wait_for
 
 
 def test_abort_wins_over_queued_commands_and_replies_are_idempotent(fake_px4_factory, peers, tmp_path):
@@ -35,7 +35,7 @@ def test_abort_wins_over_queued_commands_and_replies_are_idempotent(fake_px4_fac
         # Refusals with reasons, and the mission untouched by them.
         bad = op.send("selfdestruct")
         assert op.wait_reply(bad)["status"] == "refused" and "command" in op.wait_reply(bad)["reason"]
-        op.t.put(rig.K.headset("op", "command"), b'{"v": 1, "id": "no-defect", "command": "confirm"}')
+        op.t.put(op.key, b'{"v": 1, "id": "no-defect", "command": "confirm", "headset": "hl2-1"}')
         assert "defect_id" in op.wait_reply("no-defect")["reason"]
 
         # Pause and resume, each once per id.
@@ -106,25 +106,25 @@ def test_abort_first_properties(commands):
 def test_bridge_drains_its_queue_abort_first(peers):
     """Commands that queued up in the bridge while it was busy: the abort runs first and the
     pause/resume/skip before it are refused as superseded, on the reply key, once per id."""
-    from bridge.config import BridgeConfig
+    from bridge.config import BridgeConfig, OperatorSettings
     from bridge.transport import Transport, loopback_settings
 
     port = free_port()
-    runtime = BridgeRuntime(BridgeConfig(), transport=Transport.open(loopback_settings(listen_port=port)))
+    config = BridgeConfig(headsets=listed("hl2-1"), operators=(OperatorSettings(rig.OPERATOR),))
+    runtime = BridgeRuntime(config, transport=Transport.open(loopback_settings(listen_port=port)))
     op = rig.Operator(peers(connect_ports=[port]))
     wait_for(lambda: len(runtime.transport.session.info.peers_zid()) >= 1)
     time.sleep(0.3)  # the operator's subscription reaches the bridge's session
-    sent = []
+    identity = ("operator", rig.OPERATOR)
     for cid, name in (("p1", "pause"), ("r1", "resume"), ("s1", "skip"), ("a1", "abort"), ("r2", "resume")):
-        runtime._commands.put(("op", json.dumps({"v": 1, "id": cid, "command": name}).encode()))
-        sent.append(cid)
-    runtime._commands.put(("op", b'{"v": 1, "id": "p1", "command": "pause"}'))
-    runtime._commands.put(_STOP)
-    runtime._command_loop()  # runs the queued batch on this thread, returns at _STOP
+        runtime._enqueue_command(identity, json.dumps({"v": 1, "id": cid, "command": name, "headset": "hl2-1"}).encode())
+    runtime._enqueue_command(identity, b'{"v": 1, "id": "p1", "command": "pause", "headset": "hl2-1"}')
+    runtime._commands_closing = True
+    runtime._command_loop()  # runs the queued batch on this thread, returns once it is empty
     try:
         for cid in ("p1", "r1", "s1"):
             assert op.wait_reply(cid)["reason"] == "superseded by abort 'a1'"
-        assert op.wait_reply("a1")["reason"] == op.wait_reply("r2")["reason"] == "no drone configured for headset 'op'"
+        assert op.wait_reply("a1")["reason"] == op.wait_reply("r2")["reason"] == "no drone configured for headset 'hl2-1'"
         assert op.wait_reply("p1#again")["repeated"] is True
     finally:
         runtime.transport.close()
