@@ -16,6 +16,7 @@ COMMAND_MODULES = [
     "bridge.commands.run",
     "bridge.commands.replay",
     "bridge.commands.monitor",
+    "bridge.commands.operator",
     "bridge.commands.headset_sim",
     "bridge.commands.fake_autopilot",
     "bridge.commands.register",

@@ -217,6 +217,16 @@ def _add(counts: dict[str, int], reason: str, n: int = 1) -> None:
     counts[reason] = counts.get(reason, 0) + n
 
 
+def _pending_summary(defect: Any) -> dict:
+    """What an operator sees of a placed target before confirming it."""
+    pose = defect.pose
+    return {
+        "defect_id": defect.defect_id, "revision": defect.revision, "area_m2": round(defect.area_m2, 4),
+        "width_m": round(defect.width_m, 3), "height_m": round(defect.height_m, 3),
+        "standoff_m": round(pose.standoff_m, 3), "pan_deg": round(pose.pan_deg, 1), "tilt_deg": round(pose.tilt_deg, 1),
+    }  # fmt: skip
+
+
 def _angle_deg(a: float) -> float:
     """``a`` wrapped into [-180, 180)."""
     return (a + 180.0) % 360.0 - 180.0
@@ -536,6 +546,7 @@ class HeadsetWorker:
                 "level": self._level,
                 "pending_confirmation": sorted(self.pending)[-STATUS_LIST_MAX:],
                 "pending_count": len(self.pending),
+                "pending_targets": [_pending_summary(self.pending[k]) for k in sorted(self.pending)[-STATUS_LIST_MAX:]],
                 "submitted": {str(k): self.submitted[k] for k in list(self.submitted)[-STATUS_LIST_MAX:]},
                 "submitted_count": len(self.submitted),
             }

@@ -1,5 +1,6 @@
 """The bridge's commands as subprocesses: `demo` (the CI smoke test), `run` (clean exit on
-SIGTERM, loud failures), `headset-sim` and `monitor` against each other."""
+SIGTERM, loud failures, configuration errors before anything opens), `headset-sim` and
+`monitor` against each other, `operator` against a bridge."""
 
 from __future__ import annotations
 
@@ -99,3 +100,88 @@ def test_headset_sim_drives_a_separate_bridge_watched_by_monitor(tmp_path):
                 p.send_signal(signal.SIGTERM)
                 p.wait(20)
     assert bridge.returncode == 0
+
+
+def test_operator_command_confirms_rejects_and_lists_pending(fake_px4_factory, tmp_path, demo_samples):
+    """``gaze-inspect operator`` against a bridge under ``operator`` confirmation with one drone on
+    the fake PX4: ``pending`` lists the placed targets, ``confirm`` is accepted (exit 0) and the
+    target queued, ``reject`` of an unknown defect is refused (exit 1), an operator id the bridge
+    does not list gets no reply (exit 2), and so does a bridge that is not there."""
+    from dataclasses import replace
+
+    from bridge.codec import encode_gaze
+    from bridge.config import OperatorSettings, RuntimeSettings
+    from bridge.demo import demo_config
+    from bridge.keys import Keys
+    from bridge.runtime import BridgeRuntime
+    from bridge.transport import Transport, loopback_settings
+    from missions.config import MissionConfig
+
+    from .conftest import wait_for
+
+    px4 = fake_px4_factory()
+    port = free_port()
+    journal = str(tmp_path / "j.sqlite3")
+    base = demo_config(port, px4.mavsdk_url, "pymavlink", journal, 1.0)
+    drone = replace(base.drones[0], mission=MissionConfig(journal_path=journal, transit_altitude_m=3.0))
+    fast = RuntimeSettings(max_samples_per_s=100_000, burst_samples=100_000)  # the inspection all at once
+    config = replace(base, confirmation="operator", drones=(drone,), operators=(OperatorSettings("ops"),), runtime=fast)
+    runtime = BridgeRuntime(config)
+    runtime.start()
+    headset = Transport.open(loopback_settings(connect_ports=[port]))
+    try:
+        wait_for(lambda: runtime.transport.session.info.peers_zid())
+        time.sleep(0.3)
+        for i in range(0, len(demo_samples), 32):
+            headset.put(Keys().headset("hl2-1", "gaze"), encode_gaze(demo_samples[i : i + 32]))
+        wait_for(lambda: runtime.status()["headsets"]["hl2-1"]["pipeline"].get("samples") == len(demo_samples), timeout_s=30)
+        pending = runtime.status()["headsets"]["hl2-1"]["pending_confirmation"]
+        assert pending
+
+        def operator(*argv: str, as_id: str = "ops", to: int = port) -> subprocess.CompletedProcess:
+            return subprocess.run(
+                [*CLI, "operator", "--connect", f"tcp/127.0.0.1:{to}", "--as", as_id, "--headset", "hl2-1", "--timeout-s", "5", *argv],
+                capture_output=True, text=True, timeout=60, env=ENV,
+            )  # fmt: skip
+
+        listing = operator("pending")
+        assert listing.returncode == 0 and f"defect {pending[0]} (revision" in listing.stdout, listing.stdout + listing.stderr
+        ok = operator("confirm", "--defect", str(pending[0]))
+        assert ok.returncode == 0 and ok.stdout.startswith(f"accepted: confirm defect {pending[0]} for hl2-1"), ok.stdout + ok.stderr
+        assert runtime.status()["drones"]["d1"]["queued"] or runtime.status()["drones"]["d1"]["target_id"]
+        refused = operator("reject", "--defect", "999999")
+        assert refused.returncode == 1 and "refused" in refused.stdout and "no placed target" in refused.stdout
+        stranger = operator("abort", as_id="eve")
+        assert stranger.returncode == 2 and "no reply" in stranger.stderr
+        assert runtime.status()["commands"]["ignored_unlisted"] >= 1
+        nobody = operator("pending", to=free_port())
+        assert nobody.returncode == 2 and nobody.stderr.count("\n") == 1  # one line
+    finally:
+        headset.close()
+        runtime.stop()
+
+
+def test_run_refuses_unusable_drone_settings_before_anything_opens(tmp_path):
+    """Issue 13 item 5: configuration errors are one line and exit 2, before Zenoh opens (no
+    "zenoh session open" in the log), naming the drone and the setting; `--adapter` overrides
+    the config's adapter (mavsdk cannot sign, so the override is what makes this file bad)."""
+    key = tmp_path / "d1.key"
+    key.write_text("ab" * 32 + "\n")
+    key.chmod(0o600)
+    cases = [
+        ("signing_key_file = 'missing.key'\n", [], "[drones.d1] signing_key_file: No such file"),
+        ("signing_key_file = 'short.key'\n", [], "[drones.d1] signing_key_file: signing key file"),
+        ("require_signing = true\n", [], "[drones.d1] require_signing: needs signing_key_file"),
+        ("system_id = 300\n", [], "[drones.d1] key 'system_id': expected an integer from 1 to 255"),
+        ("url = 'http://127.0.0.1:14540'\n", [], "[drones.d1] key 'url'"),
+        ("signing_key_file = 'd1.key'\n", ["--adapter", "mavsdk"], "[drones.d1] signing_key_file: MAVLink 2 signing needs"),
+    ]
+    (tmp_path / "short.key").write_text("abcd\n")
+    for extra, argv, expected in cases:
+        config = tmp_path / "bridge.toml"
+        config.write_text(f"[[drones]]\nid = 'd1'\njournal = 'j.sqlite3'\n{extra}")
+        done = subprocess.run([*CLI, "run", "--config", str(config), *argv], capture_output=True, text=True, timeout=60, env=ENV)
+        assert done.returncode == 2 and expected in done.stderr, (extra, done.stderr)
+        assert done.stderr.count("\n") == 1 and "zenoh" not in done.stderr.lower(), done.stderr
+    done = subprocess.run([*CLI, "run", "--config", "/dev/zero"], capture_output=True, text=True, timeout=60, env=ENV)
+    assert done.returncode == 2 and "not a regular file" in done.stderr and done.stderr.count("\n") == 1

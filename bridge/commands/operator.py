@@ -1,0 +1,152 @@
+"""``gaze-inspect operator``: send one operator command to a running bridge and print its reply.
+
+The command goes on ``<prefix>/operator/<id>/command`` (the bridge obeys operator ids listed in
+``[[operators]]``), names the headset whose target or drone it is about, and carries a fresh
+id; the same payload is sent again every ``RESEND_S`` until the reply on
+``<prefix>/operator/<id>/command/reply`` comes (the bridge answers a repeated id with its first
+reply, so a resend is never executed twice). ``pending`` asks ``<prefix>/status`` instead.
+Exit status: 0 accepted (or listed), 1 refused, 2 usage error or no reply.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+import uuid
+
+RESEND_S = 1.0
+TARGET_COMMANDS = ("confirm", "reject")
+MISSION_COMMANDS = ("pause", "resume", "skip", "abort", "return")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from bridge.transport import add_zenoh_arguments
+
+    p = sub.add_parser(
+        "operator",
+        help="confirm or reject a placed target, pause/resume/skip/abort/return a drone, list pending targets",
+        description="Send one command as an operator (an id in the bridge's [[operators]]) about a "
+        "headset's targets or drone, wait for the bridge's reply and print it. Exit status: 0 "
+        "accepted, 1 refused, 2 usage error or no reply within --timeout-s.",
+        epilog="examples:\n"
+        "  gaze-inspect operator --connect tcp/10.0.0.5:7447 --headset hl2-1 pending\n"
+        "  gaze-inspect operator --connect tcp/10.0.0.5:7447 --headset hl2-1 confirm --defect 3\n"
+        "  gaze-inspect operator --headset hl2-1 abort",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_zenoh_arguments(p)
+    p.add_argument("--as", dest="operator", metavar="ID", default="operator", help="operator id, as listed in [[operators]] (default: operator)")
+    p.add_argument("--headset", metavar="ID", required=True, help="the headset whose targets or drone the command is about")
+    p.add_argument("--timeout-s", type=float, default=10.0, metavar="S", help="wait this long for the reply (default: 10)")
+    p.add_argument("--json", action="store_true", help="print the reply payload as JSON")
+    commands = p.add_subparsers(dest="operator_command", metavar="COMMAND", required=True)
+    for name, text in (("confirm", "fly the placed target of this defect"), ("reject", "drop the placed target of this defect")):
+        c = commands.add_parser(name, help=text, description=text.capitalize() + ".")
+        c.add_argument("--defect", type=int, required=True, metavar="N", help="defect id (from `pending` or the monitor)")
+    for name, text in (
+        ("pause", "hold the drone where it is"), ("resume", "go on after a pause or an abort"),
+        ("skip", "give up the target being flown"), ("abort", "PX4 Hold at once; the queue is kept"),
+        ("return", "return to launch"),
+    ):  # fmt: skip
+        commands.add_parser(name, help=text, description=text.capitalize() + ".")
+    commands.add_parser("pending", help="list the headset's targets awaiting confirmation", description="List the headset's placed targets awaiting a confirm or reject (from <prefix>/status).")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bridge.config import ConfigError
+    from bridge.keys import Keys, validate_id
+    from bridge.transport import Transport, TransportError, settings_from_arguments
+
+    try:
+        validate_id(args.operator)
+        validate_id(args.headset)
+        if args.timeout_s <= 0:
+            raise ValueError("--timeout-s must be > 0")
+        settings, prefix = settings_from_arguments(args)
+        keys = Keys(prefix)
+    except (ValueError, ConfigError) as e:
+        print(f"gaze-inspect operator: {e}", file=sys.stderr)
+        return 2
+    try:
+        transport = Transport.open(settings)
+    except TransportError as e:
+        print(f"gaze-inspect operator: {e}", file=sys.stderr)
+        return 2
+    try:
+        if args.operator_command == "pending":
+            return _pending(transport, keys, args)
+        return _command(transport, keys, args)
+    finally:
+        transport.close()
+
+
+def _command(transport, keys, args: argparse.Namespace) -> int:
+    cid = f"{args.operator}-{uuid.uuid4().hex[:12]}"
+    doc = {"v": 1, "id": cid, "command": args.operator_command, "headset": args.headset}
+    if args.operator_command in TARGET_COMMANDS:
+        doc["defect_id"] = args.defect
+    got: list[dict] = []
+    arrived = threading.Event()
+
+    def on_reply(sample) -> None:
+        try:
+            reply = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        if isinstance(reply, dict) and reply.get("id") == cid and not arrived.is_set():
+            got.append(reply)
+            arrived.set()
+
+    transport.subscribe(keys.operator(args.operator, "command/reply"), on_reply)
+    payload = json.dumps(doc).encode()
+    deadline = time.monotonic() + args.timeout_s
+    while not arrived.is_set() and time.monotonic() < deadline:
+        transport.put(keys.operator(args.operator, "command"), payload)
+        arrived.wait(min(RESEND_S, max(0.0, deadline - time.monotonic())))
+    if not got:
+        print(f"gaze-inspect operator: no reply to {args.operator_command} (id {cid}) within {args.timeout_s:g} s; "
+              f"is a bridge reachable, and is {args.operator!r} in its [[operators]]?", file=sys.stderr)  # fmt: skip
+        return 2
+    reply = got[0]
+    if args.json:
+        print(json.dumps(reply))
+    else:
+        what = args.operator_command + (f" defect {args.defect}" if args.operator_command in TARGET_COMMANDS else "")
+        reason = f": {reply['reason']}" if reply.get("reason") else ""
+        print(f"{reply.get('status')}: {what} for {args.headset}{reason}")
+    return 0 if reply.get("status") == "accepted" else 1
+
+
+def _pending(transport, keys, args: argparse.Namespace) -> int:
+    replies = list(transport.session.get(keys.status, timeout=args.timeout_s))
+    docs = []
+    for r in replies:
+        if r.ok is not None:
+            try:
+                docs.append(json.loads(r.ok.payload.to_bytes()))
+            except ValueError:
+                continue
+    if not docs:
+        print(f"gaze-inspect operator: no status reply on {keys.status} within {args.timeout_s:g} s", file=sys.stderr)
+        return 2
+    pending: dict[int, dict] = {}
+    for doc in docs:  # every bridge on the network answers; a standby one has no pipeline for it
+        headset = doc.get("headsets", {}).get(args.headset) if isinstance(doc, dict) else None
+        if isinstance(headset, dict):
+            for t in headset.get("pending_targets", []):
+                if isinstance(t, dict) and isinstance(t.get("defect_id"), int):
+                    pending[t["defect_id"]] = t
+    if args.json:
+        print(json.dumps({"headset": args.headset, "pending": [pending[k] for k in sorted(pending)]}))
+    elif pending:
+        for did in sorted(pending):
+            t = pending[did]
+            print(f"defect {did} (revision {t.get('revision')}): {t.get('width_m')} x {t.get('height_m')} m, "
+                  f"camera {t.get('standoff_m')} m out at pan {t.get('pan_deg')} tilt {t.get('tilt_deg')} deg")  # fmt: skip
+    else:
+        print(f"no targets of {args.headset} awaiting confirmation")
+    return 0
