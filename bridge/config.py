@@ -54,6 +54,10 @@ class ZenohSettings:
     # With connect endpoints, open() fails after this long instead of returning silently
     # (Zenoh's connect/timeout_ms + connect/exit_on_failure).
     connect_timeout_s: float = 5.0
+    # What Zenoh may allocate for one incoming message (transport/link/rx/max_message_size;
+    # Zenoh's own default is 1 GiB), and how many sessions it accepts (transport/unicast/max_sessions).
+    max_message_bytes: int = 1 << 20
+    max_sessions: int = 256
     # Dotted Zenoh config keys inserted verbatim with Config.insert_json5 (TLS, usrpwd auth...).
     raw: tuple[tuple[str, Any], ...] = ()
 
@@ -236,6 +240,11 @@ def config_from_dict(
     for i, h in enumerate(headsets):
         if h.drone is not None and h.drone not in drone_ids:
             raise ConfigError(f"{source}: [[headsets]] #{i + 1} (id {h.id!r}): drone {h.drone!r} is not in [[drones]]")
+    if runtime.max_payload_bytes > zenoh.max_message_bytes:
+        raise ConfigError(
+            f"{source}: [runtime] max_payload_bytes {runtime.max_payload_bytes} is over [zenoh] max_message_bytes "
+            f"{zenoh.max_message_bytes}: Zenoh would drop such payloads first; raise max_message_bytes"
+        )
     if runtime.default_drone is not None and runtime.default_drone not in drone_ids:
         raise ConfigError(f"{source}: [runtime] default_drone {runtime.default_drone!r} is not in [[drones]]")
     return BridgeConfig(
@@ -253,17 +262,20 @@ def config_from_dict(
 
 def _zenoh(r: _Reader, t: Any) -> ZenohSettings:
     name = "[zenoh]"
-    t = r.table(t, name, {"mode", "listen", "connect", "scouting_multicast", "connect_timeout_s", "raw"})
+    t = r.table(t, name, {"mode", "listen", "connect", "scouting_multicast", "connect_timeout_s", "max_message_bytes", "max_sessions", "raw"})
     raw = r.table(t.get("raw", {}), "[zenoh.raw]", None)
     for key in raw:
         if not key or key.startswith("/") or key.endswith("/"):
             raise ConfigError(f"{r.source}: [zenoh.raw] key {key!r}: expected a Zenoh config path like 'transport/auth/usrpwd/user'")
+    d = ZenohSettings()
     return ZenohSettings(
         mode=r.choice(t, name, "mode", ZENOH_MODES, "peer"),
         listen=r.str_list(t, name, "listen"),
         connect=r.str_list(t, name, "connect"),
         scouting_multicast=r.get(t, name, "scouting_multicast", bool, False),
         connect_timeout_s=r.in_range(t, name, "connect_timeout_s", 5.0, MAX_TIMEOUT_S),
+        max_message_bytes=r.int_in_range(t, name, "max_message_bytes", d.max_message_bytes, 65_536, MAX_PAYLOAD_BYTES + 65_536),
+        max_sessions=r.int_in_range(t, name, "max_sessions", d.max_sessions, 1, 10_000),
         raw=tuple(raw.items()),
     )
 

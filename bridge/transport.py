@@ -5,7 +5,10 @@
 other Zenoh option can be set (or override ours) without the bridge knowing it. With connect
 endpoints, ``connect/timeout_ms`` and ``connect/exit_on_failure`` are set so that a wrong or
 dead endpoint makes ``open_session`` fail loudly instead of returning a session that silently
-reaches no one (what zenoh 1.10 does by default after 0.5 s).
+reaches no one (what zenoh 1.10 does by default after 0.5 s). What one incoming message may
+allocate (``transport/link/rx/max_message_size``, 1 GiB by Zenoh's default) is set from
+``[zenoh] max_message_bytes``, and the number of sessions a listener accepts from
+``max_sessions``.
 """
 
 from __future__ import annotations
@@ -33,6 +36,9 @@ def zenoh_config(settings: ZenohSettings) -> Any:
         ("scouting/multicast/enabled", settings.scouting_multicast),
         ("listen/endpoints", list(settings.listen)),
         ("connect/endpoints", list(settings.connect)),
+        # bounds on what a peer can make this process allocate (docs/reliability.md)
+        ("transport/link/rx/max_message_size", settings.max_message_bytes),
+        ("transport/unicast/max_sessions", settings.max_sessions),
     ]
     if settings.connect:
         entries += [

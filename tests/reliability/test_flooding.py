@@ -1,7 +1,10 @@
 """Flooding over real Zenoh: one headset publishing far above 60 Hz (batches of 200 samples as
-fast as it can, oversized batches, oversized payloads) from its own process is cut to its rate
-by its token bucket, with a counter; a well-behaved 60 Hz headset loses nothing and its
-gaze -> attention latency stays low. Figures are printed; only a generous bound is asserted."""
+fast as it can, oversized batches, oversized payloads, ``[null]*256`` payloads that decode to no
+sample) from its own process is cut to its rate by its token bucket, with a counter; a
+well-behaved 60 Hz headset loses nothing and its gaze -> attention p99 stays within
+``2 x`` its no-flood p99 plus ``P99_SLACK_S`` (the bound docs/reliability.md states; the slack
+is the scheduling noise of a shared 2-core machine, where the flooder process runs too).
+Figures are printed."""
 
 from __future__ import annotations
 
@@ -18,13 +21,13 @@ from bridge.codec import encode_gaze
 from bridge.config import RuntimeSettings
 from bridge.keys import Keys
 
-from .conftest import wait_for
+from .conftest import listed, wait_for
 
 K = Keys()
 RATE_HZ = 60.0
 PHASE_S = 4.0
 RATE_LIMIT = 600.0  # samples/s per headset (the default: 10x a 60 Hz stream)
-P99_BOUND_S = 0.25  # generous: the measured figure is printed
+P99_SLACK_S = 0.1  # 70 ms seen once with the load average at 5 on 2 cores
 
 FLOODER = textwrap.dedent("""
     import sys, time
@@ -36,6 +39,7 @@ FLOODER = textwrap.dedent("""
     t = Transport.open(loopback_settings(connect_ports=[port]))
     key = "gazeinspect/headset/flooder/gaze"
     s = GazeSample(0.0, (0.0, 1.6, 0.0), (0.0, 0.0, 1.0), (0.0, 1.6, 2.0), (0.0, 0.0, -1.0), True)
+    nulls = b"[" + b",".join([b"null"] * 256) + b"]"  # issue 13 item 2: decodes to no sample
     clock, puts, samples, end = 0.0, 0, 0, time.monotonic() + seconds
     while time.monotonic() < end:
         batch = []
@@ -43,7 +47,8 @@ FLOODER = textwrap.dedent("""
             clock += 1 / 60
             batch.append(replace(s, t_s=clock))
         t.put(key, encode_gaze(batch))
-        puts, samples = puts + 1, samples + 200
+        t.put(key, nulls)
+        puts, samples = puts + 2, samples + 200
         if puts % 20 == 0:
             t.put(key, encode_gaze(batch * 5))          # 1000 samples: over max_batch_samples
             t.put(key, b"[" + b" " * 300_000 + b"]")    # over max_payload_bytes
@@ -72,7 +77,8 @@ def p(values: list[float], q: float) -> float:
 
 
 def test_flooder_is_rate_limited_and_the_steady_headset_unharmed(bridge, peers, demo_samples):
-    runtime, port = bridge(runtime=RuntimeSettings(max_samples_per_s=RATE_LIMIT, burst_samples=int(RATE_LIMIT)))
+    runtime, port = bridge(runtime=RuntimeSettings(max_samples_per_s=RATE_LIMIT, burst_samples=int(RATE_LIMIT)),
+                           headsets=listed("steady", "flooder"))  # fmt: skip
     headset, monitor = peers(connect_ports=[port]), peers(connect_ports=[port])
     received: list[tuple[float, float]] = []
     put_times: dict[float, float] = {}
@@ -111,6 +117,8 @@ def test_flooder_is_rate_limited_and_the_steady_headset_unharmed(bridge, peers, 
     assert flood["rate_limited_payloads"] > 0 and flood["rate_limited"] > 0
     elapsed_s = PHASE_S + 5.0  # generous: the flooder's whole life
     assert flood["samples"] <= RATE_LIMIT * elapsed_s + RATE_LIMIT
+    decoded_items = flood["samples"] + sum(flood["rejected"].values())
+    assert decoded_items <= RATE_LIMIT * elapsed_s + RATE_LIMIT + 1000  # + at most one payload over the budget
     assert steady["samples"] == 2 * n and steady["rate_limited"] == 0 and steady["queue_dropped"] == 0
     assert len(flooded) >= 0.9 * len(quiet) > 0
-    assert p(flooded, 99) < P99_BOUND_S
+    assert p(flooded, 99) <= 2 * p(quiet, 99) + P99_SLACK_S

@@ -13,7 +13,7 @@ from bridge.codec import encode_json
 from bridge.keys import Keys
 from bridge.runtime import COMMANDS, Command, command_reply, parse_command
 
-from .conftest import Collect, corpus, wait_for
+from .conftest import Collect, corpus, listed, wait_for
 
 K = Keys()
 json_values = st.recursive(
@@ -64,7 +64,7 @@ def test_any_document(doc):
 
 
 def test_hostile_commands_over_zenoh_are_refused_and_the_bridge_keeps_serving(bridge, peers):
-    runtime, port = bridge()
+    runtime, port = bridge(headsets=listed("op"))
     op = peers(connect_ports=[port])
     replies = Collect()
     op.subscribe(f"{K.prefix}/headset/*/command/reply", replies)
@@ -90,4 +90,8 @@ def test_hostile_commands_over_zenoh_are_refused_and_the_bridge_keeps_serving(br
     assert first["reason"] == "no drone configured for headset 'op'" and again.get("repeated") is True
     status = runtime.status()
     assert status["ignored_keys"] == 6 and set(status["headsets"]) == {"op"}
+    # Commands on the keys of headsets that are not listed are not even parsed: counted only.
+    for name, payload in cases[:5]:
+        op.put(K.headset(f"stranger-{name}", "command"), payload)
+    wait_for(lambda: runtime.status()["commands"]["ignored_unlisted"] == 5)
     assert status["commands"]["refused_malformed"] == len(cases)

@@ -11,7 +11,7 @@ import tracemalloc
 from bridge.config import RuntimeSettings
 from bridge.keys import Keys
 
-from .conftest import corpus, generated_gaze, wait_for
+from .conftest import corpus, generated_gaze, listed, wait_for
 
 K = Keys()
 ROUNDS = 15
@@ -20,7 +20,10 @@ GROWTH_LIMIT_B = 1 << 20  # 1 MiB over all measured rounds (the first rounds fil
 
 def test_hostile_payloads_do_not_grow_memory(bridge):
     # Payload limit raised to 16 MiB so the generated megabyte cases reach the decoder.
-    runtime, _ = bridge(runtime=RuntimeSettings(max_samples_per_s=1e9, burst_samples=10**9, max_payload_bytes=16 << 20))
+    # The bridge's own limits raised (16 MiB payloads, no rate limit) so the generated megabyte
+    # cases reach the decoder: offered directly, they do not pass Zenoh's 1 MiB message limit.
+    runtime, _ = bridge(runtime=RuntimeSettings(max_samples_per_s=1e6, burst_samples=10**6, max_payload_bytes=16 << 20),
+                        headsets=listed("hostile"))  # fmt: skip
     gaze = [p for _, p in corpus("gaze")] + [p for _, p in generated_gaze()]
     commands = [p for _, p in corpus("command")]
     worker = runtime._worker("hostile", time.monotonic())
@@ -50,12 +53,13 @@ def test_hostile_payloads_do_not_grow_memory(bridge):
     assert after - before < GROWTH_LIMIT_B
     status = worker.status(time.monotonic())
     assert status["payloads"] == (3 + ROUNDS) * len(gaze)
-    assert len(worker.replies) <= runtime.config.runtime.command_ids_remembered
+    assert len(runtime._replies[("headset", "hostile")]) <= runtime.config.runtime.command_ids_remembered
 
 
 def test_new_headset_ids_are_capped(bridge, peers):
+    """Unlisted headsets allowed (the development opt-in; off, none is admitted at all)."""
     cap = 8
-    runtime, port = bridge(runtime=RuntimeSettings(max_headsets=cap))
+    runtime, port = bridge(runtime=RuntimeSettings(max_headsets=cap, allow_unlisted_headsets=True))
     intruder = peers(connect_ports=[port])
     wait_for(lambda: len(runtime.transport.session.info.peers_zid()) >= 1)
     threads_before = threading.active_count()

@@ -25,7 +25,7 @@ from pipeline import Pipeline
 from pipeline.types import GazeSample
 from pipeline.wire import event_to_wire
 
-from .conftest import Collect, corpus, wait_for
+from .conftest import Collect, corpus, listed, wait_for
 
 K = Keys()
 N_SAMPLES = 1500  # the first 25 s of the demo inspection: several fixations and a defect
@@ -86,7 +86,8 @@ def test_bridge_events_unchanged_by_hostile_payloads_and_a_forged_future_time(br
     hostile megabytes fill the link, which is the network's loss, not the bridge's."""
     import zenoh
 
-    runtime, port = bridge(runtime=RuntimeSettings(max_samples_per_s=1e6, burst_samples=10**6, queue_payloads=10**5))
+    runtime, port = bridge(runtime=RuntimeSettings(max_samples_per_s=1e6, burst_samples=10**6, queue_payloads=10**5),
+                           headsets=listed("clean", "dirty"))  # fmt: skip
     headset = peers(connect_ports=[port])
     seen = Collect()
     monitor = peers(connect_ports=[port])

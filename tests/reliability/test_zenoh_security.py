@@ -21,12 +21,12 @@ from pathlib import Path
 
 import pytest
 
-from bridge.config import ZenohSettings, load_config
+from bridge.config import OperatorSettings, ZenohSettings, load_config
 from bridge.keys import Keys
 from bridge.runtime import BridgeRuntime
 from bridge.transport import Transport, TransportError
 
-from .conftest import Collect, free_port, wait_for
+from .conftest import Collect, free_port, listed, wait_for
 
 K = Keys()
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -85,6 +85,8 @@ def example_bridge(name: str, tmp_path: Path, monkeypatch, **raw_changes) -> tup
     (tmp_path / name).write_text(text)
     monkeypatch.chdir(tmp_path)
     config = load_config(tmp_path / name)
+    # the bridge obeys listed identities only: the headset hl2-1 and the operator "operator"
+    config = replace(config, headsets=listed("hl2-1"), operators=(OperatorSettings("operator"),))
     if raw_changes:
         config = replace(config, zenoh=replace(config.zenoh, raw=tuple({**dict(config.zenoh.raw), **raw_changes}.items())))
     runtime = BridgeRuntime(config)
@@ -203,11 +205,13 @@ def test_user_password_wrong_credentials_get_nothing_in_or_out(tmp_path, monkeyp
 
 def _acl_check(runtime: BridgeRuntime, operator: Transport, other: Transport, other_id: str) -> None:
     replies = Collect()
-    operator.subscribe(f"{K.prefix}/headset/*/command/reply", replies)
+    operator.subscribe(f"{K.prefix}/*/*/command/reply", replies)
     time.sleep(0.5)
     other.put(K.headset(other_id, "command"), json.dumps({"v": 1, "id": "forged", "command": "abort"}).encode())
-    other.put(K.headset("operator", "command"), json.dumps({"v": 1, "id": "forged-as-op", "command": "abort"}).encode())
-    operator.put(K.headset("operator", "command"), json.dumps({"v": 1, "id": "op-1", "command": "pause"}).encode())
+    forged = {"v": 1, "id": "forged-as-op", "command": "abort", "headset": other_id}
+    other.put(K.operator("operator", "command"), json.dumps(forged).encode())
+    mine = {"v": 1, "id": "op-1", "command": "pause", "headset": other_id}
+    operator.put(K.operator("operator", "command"), json.dumps(mine).encode())
     publish_gaze(other, other_id)
     wait_for(lambda: [d for d in replies.items if d[1]["id"] == "op-1"], timeout_s=10)
     wait_for(lambda: headset_seen(runtime, other_id))  # their gaze passes
