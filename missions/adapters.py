@@ -310,6 +310,7 @@ def vehicle_state(tm: AdapterTelemetry, now_s: float, link_timeout_s: float, boo
         gimbal_pitch_deg=tm.gimbal_pitch_deg,
         gimbal_yaw_deg=tm.gimbal_yaw_deg,
         boot_count=boot_count,
+        home_ned_m=None if tm.home_ref is None else tm.home_ref.ned_m,
     )
 
 

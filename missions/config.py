@@ -20,7 +20,8 @@ class EnvelopeConfig:
     """The safety envelope (``[envelope]``): where setpoints may go and how fast they move.
 
     The geofence is a NED box (``box_north_m``/``box_east_m`` as ``[min, max]``) or a polygon
-    of ``[north_m, east_m]`` vertices; give one of them. Heights are above home (``-down``).
+    of ``[north_m, east_m]`` vertices (local NED); give one of them. Heights are above home
+    (``home_down - down``, home from PX4's HOME_POSITION).
     """
 
     box_north_m: tuple[float, float] | None = (-50.0, 50.0)
@@ -80,12 +81,18 @@ class MissionConfig:
     offboard_confirm_s: float = 3.0  # OFFBOARD must show in the heartbeat within this after the ACK
     takeoff_timeout_s: float = 30.0
     takeoff_tol_m: float = 0.3
-    pos_tol_m: float = 0.2
+    # Settling is judged on the means over the last ``dwell_s`` (a window of telemetry): PX4
+    # SIH's position estimate wanders 0.2-0.36 m (at times 0.3-0.7 m) around a held setpoint at
+    # about 0.2 m/s (docs/missions.md), so an instantaneous 0.2 m / 0.3 m/s test is at the edge
+    # of what a real hover gives. The framing's 1.5 safety factor at the 1.5 m minimum standoff
+    # leaves more than 0.4 m of frame around a 0.6 m defect.
+    pos_tol_m: float = 0.4  # the window's mean position within this of the target
     yaw_tol_deg: float = 3.0
     gimbal_tol_deg: float = 2.0
-    settle_speed_m_s: float = 0.3
-    dwell_s: float = 0.5
-    settle_timeout_s: float = 30.0
+    settle_speed_m_s: float = 0.4  # the window's mean speed below this
+    dwell_s: float = 1.0  # the settling window
+    settle_timeout_s: float = 30.0  # per try
+    settle_tries: int = 3  # a target that did not settle is flown again from its approach point this many times in all
     capture_retries: int = 3  # tries per target
     command_retries: int = 3  # tries of arm, takeoff, OFFBOARD, gimbal on a transient result (TIMEOUT, TEMPORARILY_REJECTED)
     capture_timeout_s: float = 3.0
@@ -104,8 +111,10 @@ class MissionConfig:
                 raise ValueError(f"[mission]: {name} must be > 0")
         if self.resume_unfinished not in ("operator", "resume"):
             raise ValueError("[mission]: resume_unfinished must be \"operator\" or \"resume\"")
-        if self.capture_retries < 1 or self.command_retries < 1:
-            raise ValueError("[mission]: capture_retries and command_retries must be >= 1")
+        if self.capture_retries < 1 or self.command_retries < 1 or self.settle_tries < 1:
+            raise ValueError("[mission]: capture_retries, command_retries and settle_tries must be >= 1")
+        if not self.dwell_s > 0:
+            raise ValueError("[mission]: dwell_s must be > 0")
         if self.gimbal_pitch_min_deg >= self.gimbal_pitch_max_deg:
             raise ValueError("[mission]: gimbal_pitch_min_deg must be < gimbal_pitch_max_deg")
         if len(self.camera_offset_m) != 3 or not all(math.isfinite(v) for v in self.camera_offset_m):

@@ -1,7 +1,8 @@
 """The safety envelope: every target, path and setpoint is checked here before anything is sent.
 
 Rules (all in PX4 local NED, metres):
-- geofence: a north/east box or polygon, and a height band above home (height = ``-down``);
+- geofence: a north/east box or polygon, and a height band above home (height =
+  ``home_down - down``: PX4's home is not at local z = 0 after time on the ground);
 - minimum standoff: the vehicle and its camera stay ``min_standoff_m`` out from the inspected
   surface's plane (through the defect centre, along its normal);
 - open-side approach: no leg of the path may cross that plane within ``approach_radius_m`` of
@@ -24,6 +25,9 @@ from missions.target import VehicleTarget
 Ned = tuple[float, float, float]
 
 _EPS_M = 1e-9  # boundary tolerance, so points interpolated along a boundary edge stay inside
+# A standoff computed through a registration carries rounding (1.4999999999999998 for 1.5): a
+# target is refused only when it is below the minimum by more than this (one micrometre).
+STANDOFF_TOL_M = 1e-6
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,10 +114,24 @@ def _segment_params_on_edges(a: Sequence[float], b: Sequence[float], poly: Seque
 
 
 class SafetyEnvelope:
-    """Pure checks against one `EnvelopeConfig`; safe to share between threads."""
+    """Pure checks against one `EnvelopeConfig` and home's local down (``home_down_m``, from
+    HOME_POSITION); immutable, so safe to share between threads."""
 
-    def __init__(self, config: EnvelopeConfig | None = None) -> None:
+    def __init__(self, config: EnvelopeConfig | None = None, home_down_m: float = 0.0) -> None:
         self.config = config or EnvelopeConfig()
+        self.home_down_m = float(home_down_m)
+
+    def at_home(self, home_down_m: float) -> SafetyEnvelope:
+        """The same envelope with its height band measured from a home at local ``home_down_m``."""
+        return self if home_down_m == self.home_down_m else SafetyEnvelope(self.config, home_down_m)
+
+    def height_m(self, position_ned_m: Sequence[float]) -> float:
+        """Height above home."""
+        return self.home_down_m - position_ned_m[2]
+
+    def down_m(self, height_m: float) -> float:
+        """The local down of ``height_m`` above home."""
+        return self.home_down_m - height_m
 
     def outside_reason(self, position_ned_m: Sequence[float]) -> str | None:
         """Why ``position_ned_m`` is outside the geofence or height band; None when inside."""
@@ -121,7 +139,7 @@ class SafetyEnvelope:
         n, e, d = position_ned_m
         if not all(math.isfinite(v) for v in (n, e, d)):
             return f"position {_fmt(position_ned_m)} is not finite"
-        height = -d
+        height = self.home_down_m - d
         if height < cfg.min_height_m - _EPS_M or height > cfg.max_height_m + _EPS_M:
             return (
                 f"height {height:.2f} m at {_fmt(position_ned_m)} is outside the band "
@@ -158,7 +176,7 @@ class SafetyEnvelope:
         minimum = self.config.min_standoff_m
         for what, p in (("vehicle", target.position_ned_m), ("camera", target.camera_position_ned_m)):
             distance = _dot(_sub(p, target.defect_centre_ned_m), target.surface_normal_ned)
-            if distance < minimum:
+            if distance < minimum - STANDOFF_TOL_M:
                 return (
                     f"{what} standoff {distance:.2f} m from the surface plane is below the minimum "
                     f"{minimum:.2f} m"

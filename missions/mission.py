@@ -26,9 +26,9 @@ import math
 import queue
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from missions.config import MissionConfig
@@ -66,10 +66,27 @@ class _Active:
     vehicle_target: VehicleTarget
     path: Path
     s_m: float = 0.0
-    settle_since: float | None = None
     settle_started: float = 0.0
     capture_tries: int = 0
+    settle_tries: int = 1  # the try of settling now under way
+    settle_window: deque = field(default_factory=deque)  # (t, position, speed) over the last dwell_s
     setpoint_sent: bool = False  # its first setpoint goes out at once, not at the stream's next period
+
+
+def window_settled(window: deque, now: float, vt: VehicleTarget, config: MissionConfig) -> tuple[bool, float, float]:
+    """(settled, mean position error m, mean speed m/s) of the telemetry window ``window`` of
+    ``(t, position, speed)``: it must span ``dwell_s`` and its mean position be within
+    ``pos_tol_m`` of the target and its mean speed under ``settle_speed_m_s``."""
+    while window and window[0][0] < now - config.dwell_s:
+        window.popleft()
+    if not window:
+        return False, math.inf, math.inf
+    count = len(window)
+    mean = tuple(sum(p[i] for _, p, _ in window) / count for i in range(3))
+    error = math.dist(mean, vt.position_ned_m)
+    speed = sum(v for _, _, v in window) / count
+    spans = window[0][0] <= now - config.dwell_s + 1.5 / config.tick_hz  # within a tick of the full window
+    return spans and error <= config.pos_tol_m and speed <= config.settle_speed_m_s, error, speed
 
 
 def settle_errors(vs: VehicleState, vt: VehicleTarget) -> tuple[float, float, float, float]:
@@ -266,6 +283,9 @@ class Mission:
         vs = self.vehicle.state()
         with self._lock:
             self._last_vs = vs
+        if vs.home_ned_m is not None and vs.home_ned_m[2] != self.envelope.home_down_m:
+            log.info("home at local down %.2f m: heights are measured from it", vs.home_ned_m[2])
+            self.envelope = self.envelope.at_home(vs.home_ned_m[2])
         self._handle_commands(now, vs)
         if self._state not in (IDLE, CONNECTING, FAILED) and (
             self._check_reboot(vs) or self._check_link(now, vs) or self._check_battery(now, vs) or self._check_left_offboard(now, vs)
@@ -480,11 +500,13 @@ class Mission:
             problems.append("no autopilot heartbeat")
         if not vs.position_valid:
             problems.append("no valid local position")
+        if vs.home_ned_m is None:
+            problems.append("home position unknown (no HOME_POSITION): heights are measured from home")
         if not math.isfinite(vs.battery_fraction):
             problems.append("battery state unknown")
         elif vs.battery_fraction < cfg.battery_min_fraction:
             problems.append(f"battery {vs.battery_fraction:.0%} below {cfg.battery_min_fraction:.0%}")
-        column = (vs.position_ned_m[0], vs.position_ned_m[1], -cfg.transit_altitude_m)
+        column = (vs.position_ned_m[0], vs.position_ned_m[1], self.envelope.down_m(cfg.transit_altitude_m))
         reason = self.envelope.outside_reason(column)
         if vs.position_valid and reason:
             problems.append(f"take-off column: {reason}")
@@ -509,7 +531,7 @@ class Mission:
 
     def _tick_takeoff(self, now: float, vs: VehicleState, dt: float) -> None:
         cfg = self.config
-        height = -vs.position_ned_m[2]
+        height = self.envelope.height_m(vs.position_ned_m)
         if height >= cfg.transit_altitude_m - cfg.takeoff_tol_m and abs(vs.velocity_ned_m_s[2]) < cfg.settle_speed_m_s:
             self._set_state(HOLDING, "take-off complete")
         elif now - self._entered_s > cfg.takeoff_timeout_s:
@@ -555,8 +577,7 @@ class Mission:
         active = self._active
         assert active is not None
         if self._move_setpoint(now, vs, dt, active) and active.s_m >= active.path.length_m:
-            active.settle_since = None
-            active.settle_started = now
+            self._start_settle(active, now)
             self._set_state(SETTLE)
 
     def _tick_settle(self, now: float, vs: VehicleState, dt: float) -> None:
@@ -565,25 +586,35 @@ class Mission:
         cfg = self.config
         active = self._active
         assert active is not None
-        pos_err, yaw_err, gimbal_err, speed = settle_errors(vs, active.vehicle_target)
-        settled = (
-            pos_err <= cfg.pos_tol_m and yaw_err <= cfg.yaw_tol_deg and gimbal_err <= cfg.gimbal_tol_deg
-            and speed <= cfg.settle_speed_m_s
-        )
-        if settled:
-            if active.settle_since is None:
-                active.settle_since = now
-            if now - active.settle_since >= cfg.dwell_s:
-                self._set_state(CAPTURE)
+        vt = active.vehicle_target
+        pos_err, yaw_err, gimbal_err, speed = settle_errors(vs, vt)
+        active.settle_window.append((now, vs.position_ned_m, speed))
+        settled, mean_err, mean_speed = window_settled(active.settle_window, now, vt, cfg)
+        if settled and yaw_err <= cfg.yaw_tol_deg and gimbal_err <= cfg.gimbal_tol_deg:
+            self._set_state(CAPTURE)
             return
-        active.settle_since = None
-        if now - active.settle_started > cfg.settle_timeout_s:
-            self._finish_active(
-                "failed",
-                f"did not settle within {cfg.settle_timeout_s:.0f} s: position error {pos_err:.2f} m, "
-                f"yaw error {yaw_err:.1f} deg, gimbal error {gimbal_err:.1f} deg, speed {speed:.2f} m/s",
-            )
+        if now - active.settle_started <= cfg.settle_timeout_s:
+            return
+        why = (
+            f"did not settle within {cfg.settle_timeout_s:.0f} s (try {active.settle_tries} of {cfg.settle_tries}): "
+            f"mean position error {mean_err:.2f} m, mean speed {mean_speed:.2f} m/s over {cfg.dwell_s:g} s, "
+            f"yaw error {yaw_err:.1f} deg, gimbal error {gimbal_err:.1f} deg"
+        )
+        if active.settle_tries >= cfg.settle_tries:
+            self._finish_active("failed", why)
             self._next_target(now)
+            return
+        active.settle_tries += 1
+        self._warn(f"{why}; flying the approach again", once=False)
+        self._emit("target", {"target_id": vt.target_id, "revision": active.target.revision, "decision": "retry",
+                              "reason": why, "try": active.settle_tries, "tries": cfg.settle_tries})
+        active.s_m = min(active.s_m, active.path.approach_start_m)
+        self._set_state(APPROACH, f"settle try {active.settle_tries} of {cfg.settle_tries}")
+
+    @staticmethod
+    def _start_settle(active: _Active, now: float) -> None:
+        active.settle_window.clear()
+        active.settle_started = now
 
     def _tick_capture(self, now: float, vs: VehicleState, dt: float) -> None:
         if not self._ensure_offboard(now, vs):
@@ -717,15 +748,15 @@ class Mission:
 
     def _plan_active(self, target: InspectionTarget, vt: VehicleTarget, start: Ned) -> _Active:
         cfg = self.config
-        return _Active(target, vt, plan_path(start, vt, cfg.transit_altitude_m, cfg.approach_distance_m))
+        return _Active(target, vt, plan_path(start, vt, cfg.transit_altitude_m, cfg.approach_distance_m, self.envelope.home_down_m))
 
     def _static_path(self, vt: VehicleTarget) -> Path:
         """The part of any path to ``vt`` that does not depend on where the vehicle is."""
         cfg = self.config
         n = vt.surface_normal_ned
         approach = [p + k * cfg.approach_distance_m for p, k in zip(vt.position_ned_m, n)]
-        column_top = (approach[0], approach[1], -cfg.transit_altitude_m)
-        return plan_path(column_top, vt, cfg.transit_altitude_m, cfg.approach_distance_m)
+        column_top = (approach[0], approach[1], self.envelope.down_m(cfg.transit_altitude_m))
+        return plan_path(column_top, vt, cfg.transit_altitude_m, cfg.approach_distance_m, self.envelope.home_down_m)
 
     def _vehicle_target(self, target: InspectionTarget) -> VehicleTarget:
         cfg = self.config
@@ -793,8 +824,7 @@ class Mission:
         self._pause_cause = ""
         state = self._resume_state
         if state == SETTLE and self._active is not None:
-            self._active.settle_since = None
-            self._active.settle_started = now
+            self._start_settle(self._active, now)
         if state in (TRANSIT, APPROACH, SETTLE, CAPTURE) and self._active is None:
             state = HOLDING
         self._set_state(state, reason)

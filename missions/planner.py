@@ -60,13 +60,15 @@ def _dedup(points: Sequence[Ned]) -> tuple[Ned, ...]:
     return tuple(out)
 
 
-def plan_path(start: Sequence[float], target: VehicleTarget, transit_altitude_m: float, approach_distance_m: float) -> Path:
-    """Transit at ``transit_altitude_m`` above home, then approach along the surface normal."""
+def plan_path(start: Sequence[float], target: VehicleTarget, transit_altitude_m: float, approach_distance_m: float,
+              home_down_m: float = 0.0) -> Path:
+    """Transit at ``transit_altitude_m`` above home (whose local down is ``home_down_m``), then
+    approach along the surface normal."""
     start_ned: Ned = (float(start[0]), float(start[1]), float(start[2]))
     goal = target.position_ned_m
     n = target.surface_normal_ned
     approach = (goal[0] + n[0] * approach_distance_m, goal[1] + n[1] * approach_distance_m, goal[2] + n[2] * approach_distance_m)
-    transit_down = -transit_altitude_m
+    transit_down = home_down_m - transit_altitude_m
     before_approach = _dedup(
         [start_ned, (start_ned[0], start_ned[1], transit_down), (approach[0], approach[1], transit_down), approach]
     )

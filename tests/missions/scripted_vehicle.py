@@ -31,6 +31,7 @@ class ScriptedVehicle:
     mode: str = "HOLD"
     landed: bool = True
     position: tuple = (0.0, 0.0, 0.0)
+    home: tuple | None = (0.0, 0.0, 0.0)  # HOME_POSITION's local NED (None: not heard)
     yaw_deg: float = 0.0
     battery: float = 0.9
     gimbal_pitch: float = math.nan
@@ -59,9 +60,10 @@ class ScriptedVehicle:
             if self.streaming is not None:
                 self.setpoints.append((self.clock(), self.streaming[0], self.streaming[1], self.mode))
             if self.mode == "TAKEOFF":
-                self._move_to((self.position[0], self.position[1], -self.takeoff_alt), dt)
+                goal_down = (self.home[2] if self.home else 0.0) - self.takeoff_alt
+                self._move_to((self.position[0], self.position[1], goal_down), dt)
                 self.landed = False
-                if abs(self.position[2] + self.takeoff_alt) < 1e-6:
+                if abs(self.position[2] - goal_down) < 1e-6:
                     self.mode = "HOLD"
             elif self.mode == "OFFBOARD" and self.streaming is not None:
                 self._move_to(self.streaming[0], dt)
@@ -91,7 +93,7 @@ class ScriptedVehicle:
                 flight_mode=self.mode, landed=self.landed, position_valid=self.position_valid,
                 position_ned_m=self.position, velocity_ned_m_s=(0.0, 0.0, 0.0), yaw_deg=self.yaw_deg,
                 battery_fraction=self.battery, gimbal_pitch_deg=self.gimbal_pitch, gimbal_yaw_deg=0.0,
-                boot_count=self.boot_count,
+                boot_count=self.boot_count, home_ned_m=self.home,
             )
 
     def arm(self) -> CommandResult:

@@ -133,3 +133,29 @@ def test_setpoint_moves_at_most_max_speed_and_waits_for_the_vehicle():
     assert s == pytest.approx(0.1)
     assert advance(path, 3.0, (0.0, 0.0, -2.0), 0.05, 2.0, 1.5) == 3.0  # vehicle 3 m behind: wait
     assert advance(path, 9.99, (9.9, 0.0, -2.0), 0.05, 2.0, 1.5) == 10.0  # never past the end
+
+
+def test_height_band_is_measured_from_home_not_the_local_origin():
+    """PX4's home sat at local z = +0.40 to +0.63 m after time on the ground (SPEC 13): with home
+    at down +0.5, a point at down -0.7 is 1.2 m above home (inside [1, 10]); -0.4 is 0.9 m (below)."""
+    env = BOX.at_home(0.5)
+    assert env.height_m((0, 0, -0.7)) == pytest.approx(1.2) and env.contains((0, 0, -0.7))
+    assert not BOX.contains((0, 0, -0.7))  # 0.7 m above a home at the origin: below the band
+    assert "0.90 m" in env.outside_reason((0, 0, -0.4))
+    assert env.down_m(10.0) == pytest.approx(-9.5) and env.contains((0, 0, -9.5)) and not env.contains((0, 0, -9.6))
+    assert BOX.at_home(0.0) is BOX and env.config is BOX.config
+
+
+def test_transit_height_of_the_path_is_above_home():
+    target = wall_target()
+    path = plan_path((0.0, 0.0, 0.5), target, transit_altitude_m=6.0, approach_distance_m=2.0, home_down_m=0.5)
+    assert path.waypoints[1] == (0.0, 0.0, -5.5) and path.waypoints[2][2] == -5.5
+
+
+def test_standoff_equal_to_the_minimum_passes_despite_rounding():
+    """A standoff computed as 1.4999999999999998 for a minimum of 1.5 is at the minimum, not below
+    it (STANDOFF_TOL_M = 1e-6 m); 1.4999 m is below it."""
+    env = SafetyEnvelope(EnvelopeConfig(min_standoff_m=1.5))
+    at = 8.0 - 1.4999999999999998
+    assert env.standoff_reason(wall_target(position=(at, 0.0, -3.0))) is None
+    assert "below the minimum" in env.standoff_reason(wall_target(position=(8.0 - 1.4999, 0.0, -3.0)))

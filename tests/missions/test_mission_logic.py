@@ -395,3 +395,57 @@ def test_transient_command_results_are_retried_refusals_are_not(tmp_path):
     denied.mission.start(run_thread=False)
     denied.run(2)
     assert denied.mission.state == "FAILED" and denied.vehicle.names().count("arm") == 1
+
+
+def test_settling_uses_the_window_mean_not_each_sample():
+    """A hover that wanders +-0.3 m about the target (beyond an instantaneous 0.2 m test) settles:
+    the window's mean position is within pos_tol_m; a mean 0.5 m off does not."""
+    from missions.mission import window_settled
+    from missions.target import VehicleTarget
+
+    cfg = MissionConfig(pos_tol_m=0.4, settle_speed_m_s=0.4, dwell_s=1.0, tick_hz=20.0)
+    vt = VehicleTarget("t", (5.0, 0.0, -3.0), 0.0, 0.0, 0.0, (5.0, 0.0, -3.0), (8.0, 0.0, -3.0), (-1.0, 0.0, 0.0))
+    from collections import deque
+
+    wander = deque((100.0 + 0.05 * k, (5.0 + (0.3 if k % 2 else -0.3), 0.0, -3.0), 0.2) for k in range(21))
+    settled, error, speed = window_settled(wander, 101.0, vt, cfg)
+    assert settled and error == pytest.approx(0.3 / 21) and speed == pytest.approx(0.2)
+    off = deque((100.0 + 0.05 * k, (5.5, 0.0, -3.0), 0.1) for k in range(21))
+    assert not window_settled(off, 101.0, vt, cfg)[0]
+    short = deque((100.6 + 0.05 * k, (5.0, 0.0, -3.0), 0.0) for k in range(9))
+    assert not window_settled(short, 101.0, vt, cfg)[0]  # 0.4 s of a 1 s window
+    fast = deque((100.0 + 0.05 * k, (5.0, 0.0, -3.0), 0.5) for k in range(21))
+    assert not window_settled(fast, 101.0, vt, cfg)[0]
+
+
+def test_a_target_that_does_not_settle_is_flown_again_then_failed_with_each_try_reported(tmp_path):
+    rig = Rig(tmp_path, settle_timeout_s=2.0, settle_tries=3)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(30, until=lambda: rig.mission.state == "SETTLE")
+    rig.vehicle.speed_m_s = 0.0  # the vehicle stops short of the target: it never settles
+    rig.vehicle.position = (4.0, 0.0, -3.0)
+    rig.run(30, until=lambda: rig.mission.status()["counts"]["failed"] == 1)
+    retries = [e.data for e in rig.events if e.kind == "target" and e.data.get("decision") == "retry"]
+    assert [r["try"] for r in retries] == [2, 3] and all(r["tries"] == 3 for r in retries)
+    failed = [e.data for e in rig.events if e.kind == "target" and e.data.get("decision") == "failed"]
+    assert len(failed) == 1 and "try 3 of 3" in failed[0]["reason"] and "mean position error 1.00 m" in failed[0]["reason"]
+    assert rig.states().count("APPROACH") == 3
+
+
+def test_heights_are_from_home_when_home_is_below_the_local_origin(tmp_path):
+    """Home at local down +0.6 m (PX4 after time on the ground): take-off completes at 4 m above
+    home (down -3.4), not at down -4, and the mission does not arm before home is known."""
+    rig = Rig(tmp_path)
+    rig.vehicle.home = None
+    rig.vehicle.position = (0.0, 0.0, 0.6)
+    assert rig.mission.submit(wall_target(0, height_m=3.0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(2)
+    assert rig.mission.state == "PREFLIGHT" and "home position unknown" in rig.warnings()
+    rig.vehicle.home = (0.0, 0.0, 0.6)
+    rig.run(20, until=lambda: "take-off complete" in [e.data.get("reason") for e in rig.events if e.kind == "state"])
+    assert 4.0 - 0.3 <= 0.6 - rig.vehicle.position[2] <= 4.0  # within takeoff_tol_m of 4 m above home
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    sps = [c[2][0] for c in rig.vehicle.calls if c[1] == "set_position_setpoint"]
+    assert min(p[2] for p in sps) == pytest.approx(0.6 - 4.0)  # transit at 4 m above home
