@@ -57,6 +57,8 @@ _POSE: dict[str, Any] = {
         "view_direction": _VEC3, "standoff_m": {"type": "number"}, "standoff_unbounded_m": {"type": "number"},
         "standoff_limited_by": {"type": ["string", "null"]}, "gsd_mm_per_px": {"type": "number"},
         "aspect_indicator": {"type": "number"}, "frame_width_m": {"type": "number"}, "frame_height_m": {"type": "number"},
+        "incidence_deg": {"type": "number"}, "viewpoint": {"enum": ["pinhole", "farther", "oblique"]},
+        "viewpoint_reason": {"type": "string"}, "clear_of_keepout": {"type": "boolean"},
     },
 }  # fmt: skip
 
@@ -93,6 +95,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "t": _STREAM_T, "frame": _FRAME, "state": {"enum": ["hidden", "following", "collecting", "placed"]},
             "position": _VEC3_OR_NULL, "pan_deg": _NUMBER_OR_NULL, "tilt_deg": _NUMBER_OR_NULL,
             "view_direction": _VEC3_OR_NULL, "defect_id": {"type": ["integer", "null"]},
+            "viewpoint": {"enum": ["pinhole", "farther", "oblique", None]}, "incidence_deg": _NUMBER_OR_NULL,
+            "viewpoint_reason": {"type": ["string", "null"]}, "clear_of_keepout": {"type": ["boolean", "null"]},
         },
     ),
     "defect": _event(
@@ -105,7 +109,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "width_m": {"type": "number"}, "height_m": {"type": "number"}, "area_m2": {"type": "number"},
             "surface": {"enum": ["wall", "ceiling", "floor"]}, "hull": {"type": "array", "items": _VEC3},
             "fixation_count": {"type": "integer"}, "collection_time_s": {"type": "number"},
-            "end_reason": {"type": "string"}, "pose": _POSE,
+            "end_reason": {"type": "string"}, "pose": _POSE, "alternatives": {"type": "array", "items": _POSE},
         },
     ),
     "command": {

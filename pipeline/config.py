@@ -82,6 +82,25 @@ class MrDroneConfig:
     placed_hold_s: float = 10.0  # a placed drone stays at least this long (to confirm/reject)
 
 
+@dataclass(frozen=True, slots=True)
+class ViewpointConfig:
+    """Viewpoints outside the inspector's keep-out (not in the paper; pipeline.viewpoint).
+
+    The keep-out is a vertical cylinder of ``keepout_radius_m`` around the eyes, from the floor
+    to ``keepout_above_eyes_m`` above them; the bridge sets both from the drone's ``[envelope]``
+    (``inspector_keepout_m``, ``inspector_keepout_above_eyes_m``) so they are one setting.
+    """
+
+    keepout_radius_m: float = 2.0
+    keepout_above_eyes_m: float = 1.0
+    max_incidence_deg: float = 45.0  # the most oblique view allowed
+    incidence_step_deg: float = 15.0
+    azimuths: int = 8  # directions an oblique camera may be offset toward (right, above, left, below ...)
+    standoff_step_m: float = 0.5  # distance steps of the farther and oblique candidates
+    steps_per_direction: int = 4
+    max_alternatives: int = 24  # carried with the estimate to the mission
+
+
 _SECTIONS = {
     "fixation": FixationConfig,
     "attention": AttentionConfig,
@@ -89,6 +108,7 @@ _SECTIONS = {
     "merge": MergeConfig,
     "camera": CameraModel,
     "mr_drone": MrDroneConfig,
+    "viewpoint": ViewpointConfig,
 }
 
 
@@ -103,6 +123,7 @@ class PipelineConfig:
     merge: MergeConfig = field(default_factory=MergeConfig)
     camera: CameraModel = field(default_factory=CameraModel)
     mr_drone: MrDroneConfig = field(default_factory=MrDroneConfig)
+    viewpoint: ViewpointConfig = field(default_factory=ViewpointConfig)
 
     def __post_init__(self) -> None:
         _check(self)
@@ -217,6 +238,8 @@ def _check(c: PipelineConfig) -> None:
         "camera.safety_factor": c.camera.safety_factor,
         "camera.max_standoff_m": c.camera.max_standoff_m,
         "camera.max_gsd_mm_per_px": c.camera.max_gsd_mm_per_px,
+        "viewpoint.incidence_step_deg": c.viewpoint.incidence_step_deg,
+        "viewpoint.standoff_step_m": c.viewpoint.standoff_step_m,
     }
     for key, v in positive.items():
         if not (math.isfinite(v) and v > 0):
@@ -232,6 +255,9 @@ def _check(c: PipelineConfig) -> None:
         "attention.inspecting_exit_min_fr": c.attention.inspecting_exit_min_fr,
         "attention.inspecting_exit_msl_factor": c.attention.inspecting_exit_msl_factor,
         "attention.inspecting_exit_min_mfd_s": c.attention.inspecting_exit_min_mfd_s,
+        "viewpoint.keepout_radius_m": c.viewpoint.keepout_radius_m,
+        "viewpoint.keepout_above_eyes_m": c.viewpoint.keepout_above_eyes_m,
+        "viewpoint.max_incidence_deg": c.viewpoint.max_incidence_deg,
     }
     for key, v in non_negative.items():
         if not (math.isfinite(v) and v >= 0):
@@ -244,6 +270,10 @@ def _check(c: PipelineConfig) -> None:
         raise ValueError(f"collection.history must be >= 1, got {c.collection.history!r}")
     if c.camera.hfov_deg >= 180 or c.camera.vfov_deg >= 180:
         raise ValueError("camera.hfov_deg and camera.vfov_deg must be below 180")
+    if c.viewpoint.max_incidence_deg >= 90:
+        raise ValueError(f"viewpoint.max_incidence_deg must be below 90, got {c.viewpoint.max_incidence_deg!r}")
+    if c.viewpoint.azimuths < 1 or c.viewpoint.steps_per_direction < 1 or c.viewpoint.max_alternatives < 0:
+        raise ValueError("viewpoint.azimuths and viewpoint.steps_per_direction must be >= 1, max_alternatives >= 0")
     if c.attention.msl_unit not in ("m", "deg"):
         raise ValueError(f"attention.msl_unit must be 'm' or 'deg', got {c.attention.msl_unit!r}")
 

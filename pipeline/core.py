@@ -11,6 +11,7 @@ sample with a good time still moves it on, so an invalid stretch closes a candid
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Callable, Iterable
 
 from pipeline.attention import AttentionTracker
@@ -22,6 +23,7 @@ from pipeline.frames import frame_signs
 from pipeline.mr_drone import MrDrone
 from pipeline.types import AttentionLevel, AttentionMetrics, DefectEstimate, Fixation, GazeSample, Vec3, WireFrame
 from pipeline.validation import REJECT_REASONS, accept_sample, usable_time
+from pipeline.viewpoint import choose_viewpoint
 
 
 
@@ -33,7 +35,7 @@ class Pipeline:
     __slots__ = ("config", "frame", "push", "_flush", "_stream_state", "_detector", "_attention", "_collector",
                  "_drone", "_open_candidate", "_attention_add", "_attention_compute", "_collection_add",
                  "_collection_level", "_started", "_rejected", "_fixations", "_defect_updates", "_level", "_metrics",
-                 "_last_fix")
+                 "_last_fix", "_estimates")
 
     push: Callable[[GazeSample], list[Event]]
     """``push(sample)``: one sample (``GazeSample`` in this pipeline's wire frame); the events it
@@ -64,6 +66,7 @@ class Pipeline:
         self._level: AttentionLevel = "scanning"
         self._metrics: AttentionMetrics | None = None
         self._last_fix: Fixation | None = None
+        self._estimates: dict[int, DefectEstimate] = {}  # latest of each defect, with its viewpoint
         self.push, self._flush, self._stream_state = _sample_path(self, 1.0 / cfg.attention.update_rate_hz)
 
     def push_batch(self, samples: Iterable[GazeSample]) -> list[Event]:
@@ -108,7 +111,7 @@ class Pipeline:
             result = ended
         estimate = None
         if result is not None:
-            estimate, is_update = result
+            estimate, is_update = self._with_viewpoint(result[0]), result[1]
             self._defect_updates += is_update
             events.append(DefectEvent(estimate, is_update))
         elif level == "scanning" and self._drone.state == "hidden":
@@ -123,6 +126,16 @@ class Pipeline:
         if drone_event is not None:
             events.append(drone_event)
         return events
+
+    def _with_viewpoint(self, estimate: DefectEstimate) -> DefectEstimate:
+        """The estimate with the viewpoint to fly from outside the inspector's keep-out (the eyes:
+        the latest fixation's origin) and its alternatives."""
+        eye = self._last_fix.origin_m if self._last_fix is not None else None
+        pose, alternatives = choose_viewpoint(estimate.pose, estimate.centre_m, estimate.normal, eye,
+                                              self.config.camera, self.config.viewpoint)
+        estimate = replace(estimate, pose=pose, alternatives=alternatives)
+        self._estimates[estimate.defect_id] = estimate
+        return estimate
 
     # -- state ----------------------------------------------------------------------------------
 
@@ -152,8 +165,8 @@ class Pipeline:
 
     @property
     def defects(self) -> dict[int, DefectEstimate]:
-        """Current estimate of each defect, by id."""
-        return self._collector.defects
+        """Current estimate of each defect, by id (with its viewpoint)."""
+        return dict(self._estimates)
 
     @property
     def stream_time_s(self) -> float:

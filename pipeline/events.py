@@ -38,7 +38,8 @@ class MrDroneEvent:
     """What the headset should show of the MR drone (SPEC section 9); emitted on a change.
 
     ``position_m``, ``pan_deg``, ``tilt_deg`` are None while hidden; ``defect_id`` is set
-    while placed.
+    while placed, with the placed viewpoint (``pipeline.viewpoint``): its kind, incidence, why
+    it was chosen, and whether it is clear of the inspector's keep-out (False: "step back").
     """
 
     type: ClassVar[str] = "mr_drone"
@@ -48,6 +49,10 @@ class MrDroneEvent:
     pan_deg: float | None
     tilt_deg: float | None
     defect_id: int | None
+    viewpoint: str | None = None
+    incidence_deg: float | None = None
+    viewpoint_reason: str | None = None
+    clear_of_keepout: bool | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -79,6 +79,10 @@ class MrDrone:
         after = (self.state, self.position_m, self.pan_deg, self.tilt_deg, self.defect_id)
         if after == before:
             return None
+        if estimate is not None:
+            pose = estimate.pose
+            return MrDroneEvent(t_s, self.state, self.position_m, self.pan_deg, self.tilt_deg, self.defect_id,
+                                pose.viewpoint, pose.incidence_deg, pose.viewpoint_reason, pose.clear_of_keepout)
         return MrDroneEvent(t_s, self.state, self.position_m, self.pan_deg, self.tilt_deg, self.defect_id)
 
     def _set(self, state: MrDroneState, position: Vec3 | None, pan: float | None, tilt: float | None,

@@ -92,6 +92,13 @@ class CameraPose:
     aspect_indicator: float  # Omega = W / (H * AR); >= 1 means width-limited framing
     frame_width_m: float  # W
     frame_height_m: float  # H
+    # Keep-out-aware viewpoint (pipeline.viewpoint): the angle between the view direction and
+    # the surface's inward normal, which kind of viewpoint this is and why it was chosen, and
+    # whether it is clear of the inspector's keep-out as the pipeline saw them.
+    incidence_deg: float = 0.0
+    viewpoint: str = "pinhole"  # "pinhole" (SPEC 8), "farther", "oblique"
+    viewpoint_reason: str = ""
+    clear_of_keepout: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,3 +122,4 @@ class DefectEstimate:
     collection_time_s: float
     end_reason: str  # "converged", "time_limit"
     pose: CameraPose
+    alternatives: tuple[CameraPose, ...] = ()  # other viewpoints that frame it, best first

@@ -53,7 +53,8 @@ def event_to_wire(event: Event, frame: str) -> dict[str, Any]:
             "position": _vec(event.position_m, signs) if event.position_m is not None else None,
             "pan_deg": event.pan_deg, "tilt_deg": event.tilt_deg,
             "view_direction": _vec(view_direction(event.pan_deg, event.tilt_deg), signs) if placed else None,
-            "defect_id": event.defect_id,
+            "defect_id": event.defect_id, "viewpoint": event.viewpoint, "incidence_deg": event.incidence_deg,
+            "viewpoint_reason": event.viewpoint_reason, "clear_of_keepout": event.clear_of_keepout,
         }
     if isinstance(event, DefectEvent):
         return {"v": SCHEMA_VERSION, "type": event.type, "t": event.defect.t_s, "frame": frame,
@@ -70,6 +71,7 @@ def defect_to_wire(d: DefectEstimate, signs: Vec3) -> dict[str, Any]:
         "hull": [_vec(p, signs) for p in d.hull_m],
         "fixation_count": d.fixation_count, "collection_time_s": d.collection_time_s,
         "end_reason": d.end_reason, "pose": pose_to_wire(d.pose, signs),
+        "alternatives": [pose_to_wire(p, signs) for p in d.alternatives],
     }
 
 
@@ -80,7 +82,8 @@ def pose_to_wire(p: CameraPose, signs: Vec3) -> dict[str, Any]:
         "standoff_m": p.standoff_m, "standoff_unbounded_m": p.standoff_unbounded_m,
         "standoff_limited_by": p.standoff_limited_by, "gsd_mm_per_px": p.gsd_mm_per_px,
         "aspect_indicator": p.aspect_indicator, "frame_width_m": p.frame_width_m,
-        "frame_height_m": p.frame_height_m,
+        "frame_height_m": p.frame_height_m, "incidence_deg": p.incidence_deg, "viewpoint": p.viewpoint,
+        "viewpoint_reason": p.viewpoint_reason, "clear_of_keepout": p.clear_of_keepout,
     }
 
 
