@@ -32,9 +32,12 @@ class EnvelopeConfig:
     min_standoff_m: float = 1.0  # vehicle (and camera) distance from the surface plane, along its normal
     approach_radius_m: float = 3.0  # no path may cross the surface plane within this of the defect
     max_speed_m_s: float = 2.0  # the streamed setpoint moves along the path no faster than this
-    # no target, camera position or path leg within this of the inspector's eyes (where they
-    # stood while studying the defect, from the gaze origins); 0 turns the keep-out off
+    # The inspector's keep-out: a vertical cylinder of this radius around the eyes (from the
+    # gaze origins, followed live), from the floor to inspector_keepout_above_eyes_m above them.
+    # No vehicle or camera target, camera line of sight or path leg inside it; 0 turns it off.
+    # The radius includes the vehicle's size and its hover wander (docs/missions.md).
     inspector_keepout_m: float = 2.0
+    inspector_keepout_above_eyes_m: float = 1.0
 
     def __post_init__(self) -> None:
         has_box = self.box_north_m is not None or self.box_east_m is not None
@@ -50,8 +53,9 @@ class EnvelopeConfig:
                 raise ValueError(f"[envelope]: {name} must be [min, max] with min < max")
         if not 0.0 <= self.min_height_m < self.max_height_m:
             raise ValueError("[envelope]: need 0 <= min_height_m < max_height_m")
-        if self.min_standoff_m < 0 or self.approach_radius_m < 0 or self.inspector_keepout_m < 0:
-            raise ValueError("[envelope]: min_standoff_m, approach_radius_m and inspector_keepout_m must be >= 0")
+        if min(self.min_standoff_m, self.approach_radius_m, self.inspector_keepout_m, self.inspector_keepout_above_eyes_m) < 0:
+            raise ValueError("[envelope]: min_standoff_m, approach_radius_m, inspector_keepout_m and "
+                             "inspector_keepout_above_eyes_m must be >= 0")
         if not self.max_speed_m_s > 0:
             raise ValueError("[envelope]: max_speed_m_s must be > 0")
 

@@ -7,10 +7,18 @@ Rules (all in PX4 local NED, metres):
   surface's plane (through the defect centre, along its normal);
 - open-side approach: no leg of the path may cross that plane within ``approach_radius_m`` of
   the defect (that would fly through the structure);
+- inspector keep-out: no vehicle or camera target, no leg of the path and no camera line of
+  sight to the defect inside a vertical cylinder of ``inspector_keepout_m`` around any
+  inspector's eyes, from the floor to ``inspector_keepout_above_eyes_m`` above them (the eyes
+  come from the gaze origins, live; `pipeline.viewpoint.keepout_clearance`);
+- return to launch: PX4's RTL (climb to RTL_RETURN_ALT, straight to home, descend) from the
+  target stays in the fence and the band and out of every keep-out (`rtl_reason`);
 - maximum speed: not a check on points but how the mission moves its setpoint (at most
   ``max_speed_m_s`` along the path; `missions.planner.advance`).
 
-A target that fails is rejected with the reason; nothing is ever clamped into the envelope.
+A target that fails is rejected with the reason; nothing is ever clamped into the envelope. A
+verdict that fails on the keep-out alone says so (``Verdict.keepout``): the inspector may step
+back, so the mission waits instead of rejecting.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from dataclasses import dataclass
 
 from missions.config import EnvelopeConfig
 from missions.target import VehicleTarget
+from pipeline.viewpoint import keepout_clearance
 
 Ned = tuple[float, float, float]
 
@@ -36,6 +45,7 @@ class Verdict:
 
     ok: bool
     reason: str = ""
+    keepout: bool = False  # everything else passed: only an inspector's keep-out is in the way
 
     def __bool__(self) -> bool:
         return self.ok
@@ -200,32 +210,68 @@ class SafetyEnvelope:
             )
         return None
 
-    def keepout_reason(self, target: VehicleTarget, path: Sequence[Sequence[float]] = ()) -> str | None:
-        """Why ``target`` or a leg of ``path`` comes within ``inspector_keepout_m`` of the
-        inspector. A first leg that starts inside the zone passes if it only moves away."""
-        eye, radius = target.inspector_ned_m, self.config.inspector_keepout_m
-        if eye is None or radius <= 0:
+    def keepout_reason(self, target: VehicleTarget, path: Sequence[Sequence[float]] = (),
+                       inspectors: Sequence[Sequence[float]] | None = None) -> str | None:
+        """Why ``target`` (vehicle or camera position, the camera's line of sight to the defect)
+        or a leg of ``path`` enters an inspector's keep-out cylinder. ``inspectors``: the eyes
+        (NED) of everyone the mission knows of; None: the target's own (where they stood while
+        studying the defect). A first leg that starts inside and only moves away passes."""
+        cfg = self.config
+        radius, above = cfg.inspector_keepout_m, cfg.inspector_keepout_above_eyes_m
+        eyes = [e for e in ((target.inspector_ned_m,) if inspectors is None else inspectors) if e is not None]
+        if radius <= 0 or not eyes:
             return None
-        for what, p in (("vehicle", target.position_ned_m), ("camera", target.camera_position_ned_m)):
-            distance = math.dist(p, eye)
+        zone = f"the {radius:.2f} m keep-out around the inspector"
+        for eye in eyes:
+            for what, p in (("vehicle", target.position_ned_m), ("camera", target.camera_position_ned_m)):
+                distance, _ = keepout_clearance(p, p, eye, above, 2)
+                if distance < radius:
+                    return f"{what} target {distance:.2f} m from the inspector (horizontally) is inside {zone}"
+            distance, _ = keepout_clearance(target.camera_position_ned_m, target.defect_centre_ned_m, eye, above, 2)
             if distance < radius:
-                return f"{what} target {distance:.2f} m from the inspector is inside the {radius:.2f} m keep-out"
-        for i, (a, b) in enumerate(zip(path, path[1:])):
-            f, distance = _closest_on_segment(eye, a, b)
-            if distance < radius and not (i == 0 and f == 0.0):
-                return (
-                    f"leg {_fmt(a)} -> {_fmt(b)} passes {distance:.2f} m from the inspector, inside the "
-                    f"{radius:.2f} m keep-out"
-                )
+                return f"the camera's line of sight passes {distance:.2f} m from the inspector, inside {zone}"
+            for i, (a, b) in enumerate(zip(path, path[1:])):
+                distance, f = keepout_clearance(a, b, eye, above, 2)
+                if distance < radius and not (i == 0 and f == 0.0):
+                    return f"leg {_fmt(a)} -> {_fmt(b)} passes {distance:.2f} m from the inspector, inside {zone}"
         return None
 
-    def check(self, target: VehicleTarget, path: Sequence[Sequence[float]] = ()) -> Verdict:
-        """Accept ``target`` (and the polyline ``path`` flown to it, if given) or say why not."""
+    def rtl_reason(self, start: Sequence[float], home_ned_m: Sequence[float], return_alt_m: float,
+                   inspectors: Sequence[Sequence[float]] = ()) -> tuple[str | None, bool]:
+        """(why PX4's return to launch from ``start`` would leave the envelope, keep-out only?):
+        RTL climbs to ``return_alt_m`` above home where it is (never descends), flies straight to
+        above home and descends there (PX4 RTL_TYPE 0). The descent below the band is the landing."""
+        climb_down = min(start[2], self.home_down_m - return_alt_m)
+        top = (start[0], start[1], climb_down)
+        over_home = (home_ned_m[0], home_ned_m[1], climb_down)
+        for p in (top, over_home):
+            reason = self.outside_reason(p)
+            if reason:
+                return f"return to launch at RTL_RETURN_ALT {return_alt_m:.1f} m: {reason}", False
+        reason = self.segment_reason(top, over_home)
+        if reason:
+            return f"return to launch: {reason}", False
+        radius, above = self.config.inspector_keepout_m, self.config.inspector_keepout_above_eyes_m
+        legs = ((start, top), (top, over_home), (over_home, tuple(home_ned_m)))
+        for eye in inspectors if radius > 0 else ():
+            for i, (a, b) in enumerate(legs):
+                distance, f = keepout_clearance(a, b, eye, above, 2)
+                if distance < radius and not (i == 0 and f == 0.0):
+                    what = ("the climb", "the return leg", "the descent at home")[i]
+                    return (f"return to launch: {what} passes {distance:.2f} m from the inspector, inside the "
+                            f"{radius:.2f} m keep-out"), True
+        return None, False
+
+    def check(self, target: VehicleTarget, path: Sequence[Sequence[float]] = (),
+              inspectors: Sequence[Sequence[float]] | None = None) -> Verdict:
+        """Accept ``target`` (and the polyline ``path`` flown to it, if given) or say why not; the
+        keep-out (around ``inspectors``, see `keepout_reason`) is checked last, so a verdict with
+        ``keepout`` set means only an inspector is in the way."""
         for p in (target.position_ned_m, target.camera_position_ned_m):
             reason = self.outside_reason(p)
             if reason:
                 return Verdict(False, f"target {reason}")
-        reason = self.standoff_reason(target) or self.keepout_reason(target, path)
+        reason = self.standoff_reason(target)
         if reason:
             return Verdict(False, reason)
         for p in path:
@@ -236,4 +282,7 @@ class SafetyEnvelope:
             reason = self.segment_reason(a, b) or self.crossing_reason(a, b, target)
             if reason:
                 return Verdict(False, reason)
+        reason = self.keepout_reason(target, path, inspectors)
+        if reason:
+            return Verdict(False, reason, keepout=True)
         return ACCEPTED

@@ -27,7 +27,7 @@ import queue
 import threading
 import time
 from collections import OrderedDict, deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,6 +55,7 @@ _AIRBORNE_STATES = frozenset({TAKEOFF, TRANSIT, APPROACH, SETTLE, CAPTURE, HOLDI
 _PAUSABLE = frozenset({PREFLIGHT, TRANSIT, APPROACH, SETTLE, CAPTURE, HOLDING})
 _LINK_POLL_S = 0.005  # tick period while the link is lost, to react at once when it returns
 _RTL_RETRY_S = 2.0
+_BLOCKED_REPLAN_S = 0.25  # how often targets waiting for an inspector to step back are planned again
 _TRANSIENT_RESULTS = frozenset({"TIMEOUT", "TEMPORARILY_REJECTED", "IN_PROGRESS"})
 
 
@@ -71,6 +72,20 @@ class _Active:
     settle_tries: int = 1  # the try of settling now under way
     settle_window: deque = field(default_factory=deque)  # (t, position, speed) over the last dwell_s
     setpoint_sent: bool = False  # its first setpoint goes out at once, not at the stream's next period
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """What `Mission._plan` found for a target: a flyable viewpoint and path, or why not."""
+
+    target: InspectionTarget | None = None  # at the chosen viewpoint
+    vehicle_target: VehicleTarget | None = None
+    path: Path | None = None
+    reason: str = ""
+    blocked: bool = False  # nothing flyable only because an inspector's keep-out is in the way
+
+    def __bool__(self) -> bool:
+        return self.path is not None
 
 
 def window_settled(window: deque, now: float, vt: VehicleTarget, config: MissionConfig) -> tuple[bool, float, float]:
@@ -152,6 +167,11 @@ class Mission:
         # its first setpoint is out (they cost journal commits and publishes, not the order)
         self._deferred: tuple[int, list[MissionEvent]] | None = None
         self._counts = {"captures": 0, "done": 0, "failed": 0, "skipped": 0, "rejected": 0}
+        self._inspectors: dict[str, Ned] = {}  # headset id -> its eyes in NED, live from the gaze origins
+        self._blocked: dict[str, str] = {}  # target id -> why it waits (the keep-out), announced once
+        self._replan_after_s = -math.inf
+        self._home_ned_m: Ned | None = None  # PX4's HOME_POSITION
+        self._rtl_return_alt_m: float | None = None  # PX4's RTL_RETURN_ALT as read back (None: not yet)
 
     # ------------------------------------------------------------------ public API
 
@@ -192,19 +212,28 @@ class Mission:
                 return self._decide(target, False, "already captured (journal): not flown again", journal=False)
             if self._active is not None and self._active.target.target_id == tid:
                 return self._decide(target, False, f"being flown now (revision {self._active.target.revision})", journal=False)
-            try:
-                vt = self._vehicle_target(target)
-            except TargetUnreachable as exc:
-                return self._decide(target, False, f"unreachable: {exc}")
-            verdict = self.envelope.check(vt, self._static_path(vt).waypoints)
-            if not verdict:
-                return self._decide(target, False, f"outside the safety envelope: {verdict.reason}")
+            plan = self._plan(target, None)
+            if not plan and not plan.blocked:
+                return self._decide(target, False, plan.reason)
             previous = self._queue.get(tid)
             self._queue[tid] = target
             reason = "queued" if previous is None else f"replaced queued revision {previous.revision}"
-            decision = self._decide(target, True, reason)
+            if plan.blocked:
+                reason += f"; waits: blocked by the keep-out, step back ({plan.reason})"
+            decision = self._decide(target, True, reason, plan)
+            if plan.blocked:
+                self._announce_blocked(target, plan.reason)
         self._wake.set()
         return decision
+
+    def update_inspector(self, headset_id: str, eye_m: Sequence[float] | None) -> None:
+        """The latest eye position (frame H) of a headset flying with this drone, from its gaze
+        origins; the keep-out follows it from now on, also mid-flight (None: forget it)."""
+        with self._lock:
+            if eye_m is None:
+                self._inspectors.pop(headset_id, None)
+            else:
+                self._inspectors[headset_id] = self.registration.to_ned(tuple(eye_m))
 
     def command(self, name: str) -> None:
         """Operator command: pause, resume, skip, abort (PX4 Hold now), return (RTL)."""
@@ -283,12 +312,15 @@ class Mission:
         vs = self.vehicle.state()
         with self._lock:
             self._last_vs = vs
-        if vs.home_ned_m is not None and vs.home_ned_m[2] != self.envelope.home_down_m:
-            log.info("home at local down %.2f m: heights are measured from it", vs.home_ned_m[2])
-            self.envelope = self.envelope.at_home(vs.home_ned_m[2])
+        if vs.home_ned_m is not None and vs.home_ned_m != self._home_ned_m:
+            self._home_ned_m = vs.home_ned_m
+            if vs.home_ned_m[2] != self.envelope.home_down_m:
+                log.info("home at local down %.2f m: heights are measured from it", vs.home_ned_m[2])
+                self.envelope = self.envelope.at_home(vs.home_ned_m[2])
         self._handle_commands(now, vs)
         if self._state not in (IDLE, CONNECTING, FAILED) and (
             self._check_reboot(vs) or self._check_link(now, vs) or self._check_battery(now, vs) or self._check_left_offboard(now, vs)
+            or self._check_keepout(now)
         ):
             self._telemetry(now, vs)
             return
@@ -447,6 +479,30 @@ class Mission:
         self._return_to_launch(now, "battery low")
         return True
 
+    def _check_keepout(self, now: float) -> bool:
+        """An inspector who walks into what is left of the flight (the setpoint, the path ahead,
+        the target, the camera's line of sight) makes the mission hold where it is; it goes on
+        once they are clear."""
+        active = self._active
+        if active is None or self._setpoint is None:
+            return False
+        paused_here = self._state == PAUSED and self._pause_cause == "keepout"
+        if not paused_here and self._state not in (TRANSIT, APPROACH, SETTLE, CAPTURE):
+            return False
+        ahead = [self._setpoint[0], *(p for p, s_m in zip(active.path.waypoints, active.path.cumulative_m) if s_m > active.s_m)]
+        reason = self.envelope.keepout_reason(active.vehicle_target, ahead, self._eyes(active.target))
+        if reason is None:
+            if paused_here:
+                self._blocked.pop(active.target.target_id, None)
+                self._unpause(now, "the inspector is clear of the keep-out")
+                return True
+            return False
+        if not paused_here:
+            self._announce_blocked(active.target, reason)
+            resume = CAPTURE_RESUME.get(self._state, self._state)
+            self._pause(resume, "keepout", f"holding: an inspector is in the way ({reason})")
+        return True
+
     def _check_left_offboard(self, now: float, vs: VehicleState) -> bool:
         if not self._offboard or not vs.connected:
             return False
@@ -541,7 +597,7 @@ class Mission:
     def _tick_holding(self, now: float, vs: VehicleState, dt: float) -> None:
         if self._need_operator or not self._ensure_offboard(now, vs):
             return
-        if self._queue:
+        if self._queue and now >= self._replan_after_s:
             # The target is journaled active before it is flown; its events ("active", TRANSIT)
             # follow its first setpoint, which goes out now, one tick along its path.
             self._deferred = (threading.get_ident(), [])
@@ -719,44 +775,107 @@ class Mission:
         return True
 
     def _next_target(self, now: float) -> None:
-        """Start the next queued target that passes the envelope from here, or hold."""
+        """Start the first queued target with a flyable viewpoint from here; reject those that
+        have none for a reason other than the keep-out; hold while the rest wait for the
+        inspector to step back."""
         start = self._setpoint[0] if self._setpoint else (self._last_vs.position_ned_m if self._last_vs else (0.0, 0.0, 0.0))
-        while True:
-            with self._lock:
-                if not self._queue:
-                    self._active = None
-                    break
-                _, target = self._queue.popitem(last=False)
-            try:
-                vt = self._vehicle_target(target)
-            except TargetUnreachable as exc:
-                self._reject_queued(target, f"unreachable: {exc}")
+        with self._lock:
+            queued = list(self._queue.values())
+        waiting: list[str] = []
+        for target in queued:
+            plan = self._plan(target, start)
+            if not plan:
+                if plan.blocked:
+                    self._announce_blocked(target, plan.reason)
+                    waiting.append(target.target_id)
+                    continue
+                with self._lock:
+                    self._queue.pop(target.target_id, None)
+                self._reject_queued(target, f"from here: {plan.reason}")
                 continue
-            active = self._plan_active(target, vt, start)
-            verdict = self.envelope.check(vt, active.path.waypoints)
-            if not verdict:
-                self._reject_queued(target, f"outside the safety envelope from here: {verdict.reason}")
-                continue
+            assert plan.target is not None and plan.vehicle_target is not None and plan.path is not None
             with self._lock:
-                self._active = active
+                self._queue.pop(target.target_id, None)
+                self._active = _Active(plan.target, plan.vehicle_target, plan.path)
+            self._blocked.pop(target.target_id, None)
+            vt = plan.vehicle_target
             self.journal.set_state(target.target_id, "active", vehicle_target=vt.to_dict())
             self._emit("target", {"target_id": target.target_id, "revision": target.revision, "decision": "active",
-                                  "vehicle_target": vt.to_dict()})
+                                  "vehicle_target": vt.to_dict(), **_viewpoint_summary(plan.target)})
             self._set_state(TRANSIT)
             return
-        self._set_state(HOLDING, "queue empty: holding position")
+        with self._lock:
+            self._active = None
+        if waiting:
+            self._replan_after_s = now + _BLOCKED_REPLAN_S
+            reason = f"waiting: {', '.join(waiting)} blocked by the keep-out: step back"
+            if self._state != HOLDING or self._reason != reason:
+                self._set_state(HOLDING, reason)
+        else:
+            self._set_state(HOLDING, "queue empty: holding position")
 
-    def _plan_active(self, target: InspectionTarget, vt: VehicleTarget, start: Ned) -> _Active:
+    def _plan(self, target: InspectionTarget, start: Ned | None) -> _Plan:
+        """The first of the target's viewpoints (its own, then the alternatives) that is
+        reachable with a path inside the envelope and clear of every inspector, trying the
+        approach along the normal from ``approach_distance_m`` out, then half that, then none
+        (a descent straight to the viewpoint, when an inspector stands on the approach).
+        ``start`` None: only the part of the path that does not depend on the vehicle (from the
+        transit height above the approach point)."""
         cfg = self.config
-        return _Active(target, vt, plan_path(start, vt, cfg.transit_altitude_m, cfg.approach_distance_m, self.envelope.home_down_m))
+        eyes = self._eyes(target)
+        rtl_alt = self._rtl_return_alt_m
+        home = self._home_ned_m
+        first_failure: _Plan | None = None
+        blocked: _Plan | None = None
+        for candidate in target.candidates():
+            try:
+                vt = self._vehicle_target(candidate)
+            except TargetUnreachable as exc:
+                if first_failure is None:
+                    first_failure = _Plan(reason=f"unreachable: {exc}")
+                continue
+            for approach_m in dict.fromkeys((cfg.approach_distance_m, cfg.approach_distance_m / 2.0, 0.0)):
+                if start is None:
+                    n = vt.surface_normal_ned
+                    above = [p + k * approach_m for p, k in zip(vt.position_ned_m, n)]
+                    origin = (above[0], above[1], self.envelope.down_m(cfg.transit_altitude_m))
+                else:
+                    origin = start
+                path = plan_path(origin, vt, cfg.transit_altitude_m, approach_m, self.envelope.home_down_m)
+                verdict = self.envelope.check(vt, path.waypoints, eyes)
+                keepout = verdict.keepout
+                reason = verdict.reason
+                if verdict and rtl_alt is not None and home is not None:
+                    reason, keepout = self.envelope.rtl_reason(vt.position_ned_m, home, rtl_alt, eyes)
+                    reason = reason or ""
+                if not reason:
+                    return _Plan(candidate, vt, path)
+                failure = _Plan(reason=f"outside the safety envelope: {reason}", blocked=keepout)
+                if keepout and blocked is None:
+                    blocked = failure
+                elif not keepout and first_failure is None:
+                    first_failure = failure
+        if blocked is not None:
+            return blocked
+        assert first_failure is not None  # a target has at least its own viewpoint
+        return first_failure
 
-    def _static_path(self, vt: VehicleTarget) -> Path:
-        """The part of any path to ``vt`` that does not depend on where the vehicle is."""
-        cfg = self.config
-        n = vt.surface_normal_ned
-        approach = [p + k * cfg.approach_distance_m for p, k in zip(vt.position_ned_m, n)]
-        column_top = (approach[0], approach[1], self.envelope.down_m(cfg.transit_altitude_m))
-        return plan_path(column_top, vt, cfg.transit_altitude_m, cfg.approach_distance_m, self.envelope.home_down_m)
+    def _eyes(self, target: InspectionTarget) -> list[Ned]:
+        """Every inspector's eyes the keep-out must respect: the live ones, and for a headset not
+        heard from live, where the target says they stood."""
+        with self._lock:
+            eyes = dict(self._inspectors)
+        if target.headset_id not in eyes and target.inspector_position_m is not None:
+            eyes[target.headset_id] = self.registration.to_ned(target.inspector_position_m)
+        return list(eyes.values())
+
+    def _announce_blocked(self, target: InspectionTarget, reason: str) -> None:
+        """Tell the headset once per blocked spell that the target waits for the inspector."""
+        if self._blocked.get(target.target_id) == reason:
+            return
+        self._blocked[target.target_id] = reason
+        self._emit("target", {"target_id": target.target_id, "revision": target.revision, "decision": "blocked",
+                              "reason": f"blocked by the keep-out: step back ({reason})"})
 
     def _vehicle_target(self, target: InspectionTarget) -> VehicleTarget:
         cfg = self.config
@@ -857,14 +976,20 @@ class Mission:
         self.journal.set_state(target.target_id, "rejected", reason)
         self._emit("target", {"target_id": target.target_id, "revision": target.revision, "decision": "rejected", "reason": reason})
 
-    def _decide(self, target: InspectionTarget, accepted: bool, reason: str, journal: bool = True) -> TargetDecision:
+    def _decide(self, target: InspectionTarget, accepted: bool, reason: str, plan: _Plan | None = None,
+                journal: bool = True) -> TargetDecision:
         if journal:
             self.journal.put_target(target, "queued" if accepted else "rejected", "" if accepted else reason)
         if not accepted:
             with self._lock:
                 self._counts["rejected"] += 1
-        self._emit("target", {"target_id": target.target_id, "revision": target.revision,
-                              "decision": "accepted" if accepted else "rejected", "reason": reason})
+        data = {"target_id": target.target_id, "revision": target.revision,
+                "decision": "accepted" if accepted else "rejected", "reason": reason}
+        if plan is not None and plan.target is not None:
+            data.update(_viewpoint_summary(plan.target))
+        if plan is not None and plan.blocked:
+            data["blocked"] = True
+        self._emit("target", data)
         return TargetDecision(accepted, reason, target.target_id)
 
     def _record_capture(self, active: _Active, result: CaptureResult, vs: VehicleState) -> None:
@@ -963,6 +1088,12 @@ class Mission:
 
 # A pause while capturing resumes by settling again (the photo was not taken).
 CAPTURE_RESUME = {CAPTURE: SETTLE}
+
+
+def _viewpoint_summary(target: InspectionTarget) -> dict[str, Any]:
+    """The viewpoint a target flies to, for its events: kind, incidence and why."""
+    return {"viewpoint": target.viewpoint, "incidence_deg": target.incidence_deg, "viewpoint_reason": target.viewpoint_reason,
+            "standoff_m": target.standoff_m}
 
 
 def _vehicle_summary(vs: VehicleState) -> dict[str, Any]:

@@ -10,15 +10,33 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from missions.registration import Registration, Vec3
-from pipeline.types import DefectEstimate
+from pipeline.types import CameraPose, DefectEstimate
 
 
 class TargetUnreachable(ValueError):
     """The vehicle cannot realise the camera pose (e.g. the gimbal cannot pitch that far)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Viewpoint:
+    """One camera pose that frames the defect (frame H), as `pipeline.viewpoint` planned it."""
+
+    camera_position_m: Vec3
+    pan_deg: float
+    tilt_deg: float
+    standoff_m: float
+    incidence_deg: float = 0.0
+    kind: str = "pinhole"  # "pinhole", "farther", "oblique"
+    reason: str = ""
+
+    @classmethod
+    def from_pose(cls, pose: CameraPose) -> Viewpoint:
+        return cls(tuple(pose.position_m), pose.pan_deg, pose.tilt_deg, pose.standoff_m, pose.incidence_deg,
+                   pose.viewpoint, pose.viewpoint_reason)
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,6 +54,10 @@ class InspectionTarget:
     surface_normal: Vec3  # unit, out of the surface
     standoff_m: float
     inspector_position_m: Vec3 | None = None  # the inspector's eyes while they studied the defect
+    incidence_deg: float = 0.0  # of the viewpoint above (camera_position_m, pan, tilt)
+    viewpoint: str = "pinhole"
+    viewpoint_reason: str = ""
+    alternatives: tuple[Viewpoint, ...] = ()  # other viewpoints that frame the defect, best first
 
     @staticmethod
     def make_id(headset_id: str, defect_id: int) -> str:
@@ -56,7 +78,27 @@ class InspectionTarget:
             surface_normal=tuple(defect.normal),
             standoff_m=pose.standoff_m,
             inspector_position_m=None if inspector_position_m is None else tuple(inspector_position_m),
+            incidence_deg=pose.incidence_deg,
+            viewpoint=pose.viewpoint,
+            viewpoint_reason=pose.viewpoint_reason,
+            alternatives=tuple(Viewpoint.from_pose(p) for p in defect.alternatives),
         )
+
+    @property
+    def chosen(self) -> Viewpoint:
+        """The viewpoint this target flies to."""
+        return Viewpoint(self.camera_position_m, self.pan_deg, self.tilt_deg, self.standoff_m, self.incidence_deg,
+                         self.viewpoint, self.viewpoint_reason)
+
+    def candidates(self) -> list[InspectionTarget]:
+        """This target at its own viewpoint, then at each alternative, in order of preference."""
+        return [self, *(self.with_viewpoint(v) for v in self.alternatives)]
+
+    def with_viewpoint(self, v: Viewpoint) -> InspectionTarget:
+        """The same defect flown to viewpoint ``v``."""
+        return replace(self, camera_position_m=v.camera_position_m, pan_deg=v.pan_deg, tilt_deg=v.tilt_deg,
+                       standoff_m=v.standoff_m, incidence_deg=v.incidence_deg, viewpoint=v.kind,
+                       viewpoint_reason=v.reason)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -67,6 +109,10 @@ class InspectionTarget:
         for name in ("camera_position_m", "defect_centre_m", "surface_normal", "inspector_position_m"):
             if fields.get(name) is not None:
                 fields[name] = tuple(float(v) for v in fields[name])
+        fields["alternatives"] = tuple(
+            Viewpoint(**{**v, "camera_position_m": tuple(float(x) for x in v["camera_position_m"])})
+            for v in fields.get("alternatives") or ()
+        )
         return cls(**fields)
 
 

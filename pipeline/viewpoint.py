@@ -87,36 +87,41 @@ def framing_distance_m(corners: list[Vec3], centre_m: Vec3, pan_deg: float, tilt
     return need
 
 
-def in_keepout(point_m: Vec3, eye_m: Vec3, config: ViewpointConfig) -> bool:
-    """Inside the vertical keep-out cylinder around ``eye_m`` (frame H, y down)."""
-    if point_m[1] <= eye_m[1] - config.keepout_above_eyes_m:
-        return False
-    return math.hypot(point_m[0] - eye_m[0], point_m[2] - eye_m[2]) < config.keepout_radius_m
-
-
-def segment_enters_keepout(a: Vec3, b: Vec3, eye_m: Vec3, config: ViewpointConfig) -> bool:
-    """Whether the segment a->b passes through the keep-out cylinder: the part of it below the
-    cylinder's top comes within the radius of the eyes' vertical axis."""
-    top = eye_m[1] - config.keepout_above_eyes_m
+def keepout_clearance(a: Vec3, b: Vec3, eye_m: Vec3, above_eyes_m: float, down_axis: int = 1) -> tuple[float, float]:
+    """``(distance, f)``: how close the part of the segment a->b below the keep-out cylinder's
+    top (``above_eyes_m`` above ``eye_m``) comes to the eyes' vertical axis, horizontally, and
+    where (``a + f (b - a)``); ``(inf, 0)`` when all of it is above the top. ``down_axis`` is the
+    index of the downward axis: 1 in frame H (y down), 2 in NED. A point is ``a == b``."""
+    h0, h1 = [i for i in range(3) if i != down_axis]
+    top = eye_m[down_axis] - above_eyes_m
     lo, hi = 0.0, 1.0
-    dy = b[1] - a[1]
-    if dy == 0.0:
-        if a[1] <= top:
-            return False
-    else:  # keep the parameters where y > top
-        f = (top - a[1]) / dy
-        if dy > 0:
+    dv = b[down_axis] - a[down_axis]
+    if dv == 0.0:
+        if a[down_axis] <= top:
+            return math.inf, 0.0
+    else:  # keep the parameters below the top (down greater than the top's)
+        f = (top - a[down_axis]) / dv
+        if dv > 0:
             lo = max(lo, f)
         else:
             hi = min(hi, f)
-        if lo >= hi:
-            return False
-    ax, az = a[0] + (b[0] - a[0]) * lo - eye_m[0], a[2] + (b[2] - a[2]) * lo - eye_m[2]
-    bx, bz = a[0] + (b[0] - a[0]) * hi - eye_m[0], a[2] + (b[2] - a[2]) * hi - eye_m[2]
-    dx, dz = bx - ax, bz - az
+        if lo >= hi:  # at most a point on the top plane itself, which is not inside
+            return math.inf, 0.0
+    ax, az = a[h0] - eye_m[h0], a[h1] - eye_m[h1]
+    dx, dz = b[h0] - a[h0], b[h1] - a[h1]
     length2 = dx * dx + dz * dz
-    f = 0.0 if length2 == 0.0 else max(0.0, min(1.0, -(ax * dx + az * dz) / length2))
-    return math.hypot(ax + f * dx, az + f * dz) < config.keepout_radius_m
+    f = lo if length2 == 0.0 else max(lo, min(hi, -(ax * dx + az * dz) / length2))
+    return math.hypot(ax + f * dx, az + f * dz), f
+
+
+def in_keepout(point_m: Vec3, eye_m: Vec3, config: ViewpointConfig) -> bool:
+    """Inside the vertical keep-out cylinder around ``eye_m`` (frame H, y down)."""
+    return keepout_clearance(point_m, point_m, eye_m, config.keepout_above_eyes_m)[0] < config.keepout_radius_m
+
+
+def segment_enters_keepout(a: Vec3, b: Vec3, eye_m: Vec3, config: ViewpointConfig) -> bool:
+    """Whether the segment a->b passes through the keep-out cylinder (frame H)."""
+    return keepout_clearance(a, b, eye_m, config.keepout_above_eyes_m)[0] < config.keepout_radius_m
 
 
 def clear_of_keepout(position_m: Vec3, centre_m: Vec3, eye_m: Vec3 | None, config: ViewpointConfig) -> bool:

@@ -53,8 +53,9 @@ def test_target_outside_fence_is_rejected_not_clamped():
     assert not verdict and "target position" in verdict.reason
 
 
-def test_inspector_keepout_on_the_target_and_every_leg():
-    """Wall at north 8 m, target 3 m out at (5, 0, -3); the inspector's eyes given in NED."""
+def test_inspector_keepout_is_a_cylinder_around_the_body():
+    """Wall at north 8 m, target 3 m out at (5, 0, -3); the eyes in NED. The keep-out is 2 m
+    around the eyes' vertical axis, from the floor to 1 m above the eyes."""
     env = SafetyEnvelope(EnvelopeConfig(box_north_m=(-10, 10), box_east_m=(-10, 10), inspector_keepout_m=2.0))
 
     def with_eye(eye):
@@ -63,17 +64,41 @@ def test_inspector_keepout_on_the_target_and_every_leg():
 
     assert env.check(with_eye(None))  # no inspector position known: nothing to keep out of
     assert env.check(with_eye((3.0, 0.0, -3.0)))  # exactly 2 m behind the target
-    verdict = env.check(with_eye((4.0, 0.0, -1.7)))  # 1 m back, 1.3 m lower: 1.64 m
-    assert not verdict and "vehicle target 1.64 m from the inspector" in verdict.reason
+    verdict = env.check(with_eye((4.0, 0.0, -2.5)))  # 1 m back, the target 0.5 m above the eyes
+    assert not verdict and verdict.keepout and "vehicle target 1.00 m from the inspector (horizontally)" in verdict.reason
+    assert not env.check(with_eye((4.0, 0.0, -3.5)))  # eyes 0.5 m above the target (on a platform): inside
+    assert env.check(with_eye((4.0, 0.0, -1.7)))  # the target 1.3 m above the eyes: over the cylinder's top
+    # The camera is 2.48 m away, but its line of sight to the defect passes 1.9 m from the eyes.
+    verdict = env.check(with_eye((6.6, 1.9, -3.0)))
+    assert not verdict and "line of sight passes 1.90 m" in verdict.reason
     # The target is clear (3.0 m), but the straight leg from (0, -4) passes 1.0 m from the eyes.
     path = [(0.0, -4.0, -3.0), (5.0, 0.0, -3.0)]
     eye = (2.5 + 4 / math.sqrt(41), -2.0 - 5 / math.sqrt(41), -3.0)  # 1 m off the leg's midpoint, square to it
     verdict = env.check(with_eye(eye), path)
     assert not verdict and "passes 1.00 m from the inspector" in verdict.reason
+    assert env.check(with_eye(eye), [(0.0, -4.0, -4.5), (5.0, 0.0, -4.5), (5.0, 0.0, -3.0)])  # overhead, then down
     # Taking off beside the inspector: a first leg that only moves away is allowed, a later one is not.
-    assert env.check(with_eye((0.0, -4.5, -2.0)), path)
-    assert not env.check(with_eye((0.0, -4.5, -2.0)), [(-5.0, -4.0, -3.0), *path])
+    assert env.check(with_eye((0.0, -4.5, -2.5)), path)
+    assert not env.check(with_eye((0.0, -4.5, -2.5)), [(-5.0, -4.0, -3.0), *path])
+    # The live positions of everyone replace the target's own.
+    assert not env.check(with_eye(None), path, inspectors=[eye])
+    assert env.check(with_eye(eye), path, inspectors=[(-8.0, 8.0, -1.6)])
     assert SafetyEnvelope(EnvelopeConfig(inspector_keepout_m=0.0)).check(with_eye((5.0, 0.0, -3.0)))  # off
+
+
+def test_return_to_launch_is_checked_against_the_envelope():
+    """PX4's RTL from (5, 0, -3): climb to RTL_RETURN_ALT above home, straight to home, descend."""
+    env = BOX.at_home(0.5)  # heights 1-10 m above a home at down +0.5
+    home = (0.0, 0.0, 0.5)
+    assert env.rtl_reason((5.0, 0.0, -3.0), home, 5.0) == (None, False)
+    reason, keepout = env.rtl_reason((5.0, 0.0, -3.0), home, 60.0)  # PX4's default
+    assert "RTL_RETURN_ALT 60.0 m" in reason and "outside the band" in reason and not keepout
+    assert env.rtl_reason((5.0, 0.0, -9.0), home, 5.0) == (None, False)  # already higher: returns at 9.5 m
+    # An inspector standing 1 m from home: the descent there passes inside the keep-out.
+    keep = SafetyEnvelope(EnvelopeConfig(box_north_m=(-10, 10), box_east_m=(-5, 5), inspector_keepout_m=2.0), 0.5)
+    reason, keepout = keep.rtl_reason((5.0, 0.0, -3.0), home, 5.0, inspectors=[(1.0, 0.0, -1.1)])
+    assert keepout and "the descent at home passes 1.00 m" in reason
+    assert keep.rtl_reason((5.0, 0.0, -3.0), home, 5.0, inspectors=[(4.0, 4.0, -1.1)]) == (None, False)
 
 
 def test_minimum_standoff():

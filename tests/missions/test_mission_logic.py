@@ -449,3 +449,78 @@ def test_heights_are_from_home_when_home_is_below_the_local_origin(tmp_path):
     rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
     sps = [c[2][0] for c in rig.vehicle.calls if c[1] == "set_position_setpoint"]
     assert min(p[2] for p in sps) == pytest.approx(0.6 - 4.0)  # transit at 4 m above home
+
+
+def _decisions(rig, name):
+    return [e.data for e in rig.events if e.kind == "target" and e.data.get("decision") == name]
+
+
+def _setpoints_clear_of(rig, eye_ned, radius=2.0, above=1.0):
+    """Every streamed setpoint outside the keep-out cylinder around ``eye_ned``."""
+    sps = [c[2][0] for c in rig.vehicle.calls if c[1] == "set_position_setpoint"]
+    inside = [p for p in sps if p[2] > eye_ned[2] - above and math.hypot(p[0] - eye_ned[0], p[1] - eye_ned[1]) < radius]
+    return not inside
+
+
+def test_a_target_blocked_by_the_inspector_waits_and_flies_once_they_step_back(tmp_path):
+    """The camera position (north 5, height 3) is 1 m from an inspector standing at north 4:
+    accepted but waiting ("blocked"), announced once; the drone holds; once the inspector walks
+    away (live position from the gaze), it flies and photographs it."""
+    rig = Rig(tmp_path)
+    rig.mission.update_inspector("hl2", (0.0, -2.5, 4.0))  # H (east, down, north): NED (4, 0, -2.5)
+    decision = rig.mission.submit(wall_target(0))
+    assert decision.accepted and "blocked by the keep-out" in decision.reason
+    rig.mission.start(run_thread=False)
+    rig.run(20)
+    assert rig.mission.state == "HOLDING" and "waiting: hl2/d0 blocked by the keep-out" in rig.mission.status()["reason"]
+    assert len(_decisions(rig, "blocked")) == 1 and rig.mission.status()["counts"]["done"] == 0
+    rig.mission.update_inspector("hl2", (0.0, -1.6, -5.0))  # steps back to north -5
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    assert rig.mission.status()["counts"]["done"] == 1
+
+
+def test_an_inspector_walking_into_the_path_makes_the_mission_hold_until_clear(tmp_path):
+    rig = Rig(tmp_path)
+    assert rig.mission.submit(wall_target(0, east_m=4.0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(30, until=lambda: rig.mission.state == "APPROACH")
+    rig.mission.update_inspector("hl2", (4.0, -2.5, 4.5))  # beside the approach leg (NED 4.5, 4, -2.5)
+    rig.run(0.2)
+    status = rig.mission.status()
+    assert status["state"] == "PAUSED" and status["paused_by"] == "keepout" and "inspector is in the way" in status["reason"]
+    frozen = len(rig.vehicle.setpoints)
+    held = {sp[1] for sp in rig.vehicle.setpoints[frozen - 1:]}
+    rig.run(2)
+    assert {sp[1] for sp in rig.vehicle.setpoints[frozen:]} <= held  # the setpoint does not move
+    assert _decisions(rig, "blocked")
+    rig.mission.update_inspector("hl2", (4.0, -1.6, -5.0))
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    assert rig.mission.status()["counts"]["done"] == 1
+
+
+def test_the_first_clear_alternative_viewpoint_is_flown_and_reported(tmp_path):
+    from missions.target import Viewpoint
+
+    rig = Rig(tmp_path)
+    side = Viewpoint((2.0, -3.0, 5.5), -30.0, 0.0, 3.0, 30.0, "oblique", "from the right")
+    target = InspectionTarget(**{**wall_target(0).to_dict(), "alternatives": (side,)})
+    rig.mission.update_inspector("hl2", (0.0, -2.5, 4.0))  # in front of the pinhole viewpoint
+    assert rig.mission.submit(target).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    active = _decisions(rig, "active")[0]
+    assert active["viewpoint"] == "oblique" and active["incidence_deg"] == 30.0
+    assert active["vehicle_target"]["position_ned_m"] == pytest.approx((5.5, 2.0, -3.0))
+    assert _setpoints_clear_of(rig, (4.0, 0.0, -2.5))
+
+
+def test_an_inspector_on_the_approach_gets_a_straight_descent_instead(tmp_path):
+    """Inspector 2.5 m behind the camera position: the approach points 1.5 and 0.75 m out are
+    inside the keep-out, the descent straight down to the viewpoint (2.5 m away) is not."""
+    rig = Rig(tmp_path)
+    rig.mission.update_inspector("hl2", (0.0, -2.5, 2.5))  # NED (2.5, 0, -2.5)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    assert rig.mission.status()["counts"]["done"] == 1
+    assert _setpoints_clear_of(rig, (2.5, 0.0, -2.5))

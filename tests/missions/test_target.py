@@ -89,3 +89,19 @@ def test_gimbal_limit_makes_target_unreachable(tilt):
 def test_ceiling_tilt_90_reachable_with_px4_range():
     t = InspectionTarget.from_defect("h", make_defect(tilt=90.0))
     assert to_vehicle_target(t, Registration()).gimbal_pitch_deg == 90.0
+
+
+def test_alternative_viewpoints_go_with_the_target_and_round_trip_the_journal():
+    from dataclasses import replace
+
+    d = make_defect()
+    side = replace(d.pose, position_m=(1.5, -2.0, 3.5), pan_deg=-15.0, incidence_deg=30.0, viewpoint="oblique",
+                   viewpoint_reason="from the right")
+    chosen = replace(d.pose, viewpoint_reason="clear")
+    t = InspectionTarget.from_defect("hl2-a", replace(d, pose=chosen, alternatives=(side,)))
+    assert t.viewpoint == "pinhole" and t.viewpoint_reason == "clear" and len(t.alternatives) == 1
+    assert InspectionTarget.from_dict(t.to_dict()) == t
+    first, second = t.candidates()
+    assert first == t and second.camera_position_m == (1.5, -2.0, 3.5) and second.pan_deg == -15.0
+    assert second.viewpoint == "oblique" and second.incidence_deg == 30.0 and second.defect_centre_m == t.defect_centre_m
+    assert second.chosen.reason == "from the right"
