@@ -246,11 +246,50 @@ class ConfirmedPose:
         return cls(tuple(pose.position_m), pose.pan_deg, pose.tilt_deg)
 
 
-@dataclass(frozen=True, slots=True)
-class _InspectorUpdate:
-    """A live inspector position for the lane to hand to the mission."""
+class InspectorFeed:
+    """The inspectors' live eye positions to their drones' missions, on a thread of its own.
 
-    eye_m: tuple[float, float, float]
+    A pipeline step only stores the newest position of its headset here (never waits: the
+    mission's ``update_inspector`` takes the mission's lock, which a submit or a tick may hold);
+    the feed hands each headset's newest one on, older ones it has not sent yet are skipped.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._latest: dict[str, tuple[Any, tuple[float, float, float] | None]] = {}
+        self._wake = threading.Event()
+        self._stopping = False
+        self.sent = 0
+        self._thread: threading.Thread | None = None  # started with the first position
+
+    def put(self, worker: Any, eye_m: tuple[float, float, float] | None) -> None:
+        with self._lock:
+            self._latest[worker.id] = (worker, eye_m)
+            if self._thread is None and not self._stopping:
+                self._thread = threading.Thread(target=self._run, name="inspector-feed", daemon=True)
+                self._thread.start()
+        self._wake.set()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        with self._lock:
+            self._stopping = True
+            thread = self._thread
+        self._wake.set()
+        if thread is not None:
+            thread.join(timeout_s)
+
+    def _run(self) -> None:
+        while not self._stopping:
+            self._wake.wait()
+            self._wake.clear()
+            with self._lock:
+                latest, self._latest = self._latest, {}
+            for worker, eye_m in latest.values():
+                try:
+                    worker.inspector_to_mission(eye_m)
+                    self.sent += 1
+                except Exception:  # noqa: BLE001 -- one mission's failure must not stop the feed
+                    log.exception("inspector update failed headset=%s", worker.id)
 
 
 # --------------------------------------------------------------------------- drones
@@ -424,7 +463,7 @@ class HeadsetWorker:
         except Exception:  # noqa: BLE001 -- a pipeline bug must not kill the lane
             log.exception("pipeline failed headset=%s; batch of %d samples dropped", self.id, len(samples))
             events, stats = [], self._pipeline_stats
-        self._track_inspector(samples, inline)
+        self._track_inspector(samples)
         published = 0
         try:
             for event in events:
@@ -440,30 +479,25 @@ class HeadsetWorker:
                 self.counters.events_published += published
                 self._queued -= len(payloads)
 
-    def _track_inspector(self, samples: list, inline: bool) -> None:
+    def _track_inspector(self, samples: list) -> None:
         """The inspector's eyes (H) from the newest valid sample of the batch, handed to the
         mission at most every ``INSPECTOR_UPDATE_S`` of stream time."""
         for s in reversed(samples):
             if s.valid and isinstance(s.t_s, (int, float)) and all(isinstance(v, (int, float)) and math.isfinite(v) for v in s.origin):
                 if s.t_s >= self._inspector_t_s + INSPECTOR_UPDATE_S or s.t_s < self._inspector_t_s:
                     self._inspector_t_s = s.t_s
-                    self._update_inspector(to_paper(self.frame, s.origin), inline)
+                    self._update_inspector(to_paper(self.frame, s.origin))
                 return
 
-    def _update_inspector(self, eye_m: tuple[float, float, float], inline: bool) -> None:
+    def _update_inspector(self, eye_m: tuple[float, float, float]) -> None:
         self.eye_m = eye_m
-        if inline:  # on the Zenoh thread: the mission is called from the lane
-            self._lane.put((self, _InspectorUpdate(eye_m), None))
-        else:
-            self.inspector_to_mission(eye_m)
+        self.runtime.inspectors.put(self, eye_m)
 
     def inspector_to_mission(self, eye_m: tuple[float, float, float] | None) -> None:
-        """``Mission.update_inspector`` of this headset's drone (lane thread), where the
-        mission has it."""
+        """``Mission.update_inspector`` of this headset's drone (the inspector feed's thread)."""
         link = self.runtime.drones.get(self.drone_id) if self.drone_id else None
-        update = getattr(link.mission, "update_inspector", None) if link is not None else None
-        if update is not None:
-            update(self.id, eye_m)
+        if link is not None:
+            link.mission.update_inspector(self.id, eye_m)
 
     def _handle(self, event: Any, inline: bool = False) -> None:
         key = self._event_keys.get(event.type)
@@ -471,7 +505,7 @@ class HeadsetWorker:
             key = self._event_keys[event.type] = self.runtime.keys.headset(self.id, event.type)
         self.runtime.publish(key, event_to_wire(event, self.frame))
         if event.type == "fixation":
-            self._update_inspector(tuple(event.fixation.origin_m), inline)
+            self._update_inspector(tuple(event.fixation.origin_m))
         elif event.type == "attention" and event.changed:
             self._level = event.level
             log.info("attention headset=%s level=%s previous=%s", self.id, event.level, event.previous_level)
@@ -593,6 +627,7 @@ class BridgeRuntime:
         self._standby_payloads = 0  # gaze of headsets whose drone another bridge flies
         self._owner_tokens: dict[str, Any] = {}
         self._captured: set[str] = set()  # target ids photographed (from the missions' events)
+        self.inspectors = InspectorFeed()
         self._drones_lock = threading.Lock()
 
     # -- lifecycle
@@ -693,6 +728,7 @@ class BridgeRuntime:
             lane.put(_STOP)  # after what is queued: the lanes run it first
         for thread in threads:
             thread.join(timeout_s)
+        self.inspectors.stop(timeout_s)
         if self._command_thread is not None:
             with self._commands_cv:
                 self._commands_closing = True
@@ -821,6 +857,7 @@ class BridgeRuntime:
                     self._command_queues.pop(("headset", hid), None)
                     self._replies.pop(("headset", hid), None)
                 self._headsets_expired += 1
+                self.inspectors.put(w, None)  # its drone's keep-out forgets it
                 log.info("headset=%s expired after %.0f s idle (unlisted)", hid, now_s - w.last_seen_s)
 
     def _lane(self, index: int) -> queue.SimpleQueue:
@@ -1093,8 +1130,8 @@ def _run_lane(lane: queue.SimpleQueue) -> None:
                 stop = True
                 break
             worker, samples, arrived_s = item
-            if arrived_s is None:  # a defect event or inspector position from the Zenoh thread
-                _run_deferred(worker, samples)
+            if arrived_s is None:  # a defect event from a payload run on the Zenoh thread
+                _run_defect(worker, samples)
                 continue
             by_headset.setdefault(worker, []).append((samples, arrived_s))
         for worker, payloads in by_headset.items():
@@ -1106,14 +1143,11 @@ def _run_lane(lane: queue.SimpleQueue) -> None:
             return
 
 
-def _run_deferred(worker: HeadsetWorker, item: Any) -> None:
+def _run_defect(worker: HeadsetWorker, event: Any) -> None:
     try:
-        if isinstance(item, _InspectorUpdate):
-            worker.inspector_to_mission(item.eye_m)
-        else:
-            worker._on_defect(item)
+        worker._on_defect(event)
     except Exception:  # noqa: BLE001 -- nor a mission error
-        log.exception("event handling failed headset=%s item=%s", worker.id, type(item).__name__)
+        log.exception("event handling failed headset=%s type=defect", worker.id)
 
 
 def _decision_to_wire(decision: Any) -> dict:
