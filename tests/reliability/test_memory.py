@@ -4,14 +4,22 @@ the ``max_headsets`` cap keeps from growing threads."""
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 import tracemalloc
 
+import pytest
+
+from bridge.codec import encode_gaze
 from bridge.config import RuntimeSettings
 from bridge.keys import Keys
 
-from .conftest import corpus, generated_gaze, listed, wait_for
+from .conftest import corpus, free_port, generated_gaze, listed, wait_for
 
 K = Keys()
 ROUNDS = 15
@@ -72,3 +80,58 @@ def test_new_headset_ids_are_capped(bridge, peers):
     print(f"\nheadset ids tried=500 admitted={len(status['headsets'])} refused={status['headsets_refused']}")
     assert len(status["headsets"]) == cap
     assert threading.active_count() <= threads_before + cap
+
+
+def _rss_mb(pid: int) -> float:
+    """Resident set size of a process (Linux /proc), MB."""
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise AssertionError("no VmRSS")
+
+
+@pytest.mark.soak
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_bridge_rss_stays_bounded_under_hostile_traffic(peers, tmp_path, demo_samples):
+    """Issue 13 item 6: a `gaze-inspect run` process under ATTACK_S of hostile traffic (the
+    corpus, `[null]*256` and 900 KB payloads on a listed headset's key, 8 MiB puts over Zenoh's
+    message limit, malformed commands, commands and gaze on 2,000 new ids, status queries) beside
+    a steady 60 Hz headset. Its RSS grows less than 64 MB over idle and is flat (< 8 MB) over
+    the second half. Figures printed (docs/reliability.md)."""
+    port = free_port()
+    config = tmp_path / "bridge.toml"
+    config.write_text(f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n[[headsets]]\nid = "steady"\n[[headsets]]\nid = "hostile"\n')
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "bridge.cli", "run", "--config", str(config)], stderr=subprocess.DEVNULL, env=env)
+    attack_s = 40.0
+    try:
+        p = peers(connect_ports=[port])
+        wait_for(lambda: p.session.info.peers_zid(), timeout_s=30)
+        time.sleep(2.0)
+        idle = _rss_mb(proc.pid)
+        hostile = [x for _, x in corpus("gaze")] + [b"[" + b",".join([b"null"] * 256) + b"]", b'"' + b"A" * 900_000 + b'"']
+        commands = [x for _, x in corpus("command")]
+        t0, i, half = time.monotonic(), 0, None
+        while (now := time.monotonic()) - t0 < attack_s:
+            p.put(K.headset("steady", "gaze"), encode_gaze([demo_samples[i % len(demo_samples)]]))
+            for x in hostile[i % 8 :: 8]:
+                p.put(K.headset("hostile", "gaze"), x)
+            p.put(K.headset("hostile", "command"), commands[i % len(commands)])
+            p.put(K.headset(f"new-{i % 2000}", "command"), b"x")
+            p.put(K.headset(f"new-{i % 2000}", "gaze"), b"[]")
+            if i % 60 == 0:
+                p.put(K.headset("hostile", "gaze"), b'"' + b"A" * (8 << 20) + b'"')
+                list(p.session.get(K.status, timeout=2))
+            i += 1
+            if half is None and now - t0 >= attack_s / 2:
+                half = _rss_mb(proc.pid)
+            time.sleep(max(0.0, t0 + i / 60 - time.monotonic()))
+        end = _rss_mb(proc.pid)
+        status = json.loads(list(p.session.get(K.status, timeout=5))[0].ok.payload.to_bytes())
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+    print(f"\nbridge RSS: idle {idle:.1f} MB, after {attack_s / 2:.0f} s of attack {half:.1f} MB, after {attack_s:.0f} s {end:.1f} MB "
+          f"(+{end - idle:.1f} MB; status reply {len(json.dumps(status))} B)")  # fmt: skip
+    assert end - idle < 64 and end - half < 8
+    assert status["headsets"]["steady"]["rate_limited"] == 0

@@ -107,6 +107,7 @@ def test_faults_soak(tmp_path, peers):
         op = rig.Operator(peers(connect_ports=[port]), headset_id="hl-00")
         op_d2 = rig.Operator(op.t, headset_id="hl-01")
         time.sleep(1.0)
+        faults_from = time.monotonic()
         for inj in injectors:
             inj.start()
 
@@ -154,13 +155,14 @@ def test_faults_soak(tmp_path, peers):
         while not drained():
             assert time.monotonic() < deadline, {d: l.mission.status() for d, l in runtime.drones.items()}
             time.sleep(1.0)
+        faults_until = time.monotonic()
     finally:
         stop.set()
         runtime.stop()
         for px4 in fakes:
             px4.stop()
 
-    # Every defect: a capture, or a target with a clear failure and its event.
+    # Every defect photographed, one capture per target, and the fakes took every photo.
     states: dict[str, int] = {}
     captured = 0
     for did, px4 in zip(("d1", "d2"), fakes):
@@ -189,11 +191,12 @@ def test_faults_soak(tmp_path, peers):
         f"\nsoak: {sessions} sessions, stream {stream_s:.0f} s ({stream_s / 3600:.2f} h), {int(samples)} samples, "
         f"wall {wall:.0f} s (gaze {gaze_done - started:.0f} s)"
         f"\n  defects {len(defects())}; targets by state {states}; captures {captured}"
-        f"\n  faults injected {faults} (total {sum(faults.values())}); operator resumes {resumes}"
+        f"\n  faults injected {faults} (total {sum(faults.values())}) over {faults_until - faults_from:.0f} s of wall time "
+        f"(the missions' exposure; the gaze ran at {SPEED:g}x real time); operator resumes {resumes}"
         f"\n  RSS MiB: first {rss[0][1] / 2**20:.0f}, after gaze {mid[0] / 2**20:.0f}, max {max(b for _, b in rss) / 2**20:.0f}, "
         f"last {rss[-1][1] / 2**20:.0f} ({len(rss)} samples)"
     )  # fmt: skip
     assert stream_s >= STREAM_S_TARGET
     assert sum(faults.values()) >= 10 and faults.get("reboot")
-    assert captured >= 0.8 * len(defects())
+    assert captured == len(defects()) and states == {"done": captured}, states
     assert mid[-1] - mid[0] < 32 * 2**20, "memory grew while the missions drained"
