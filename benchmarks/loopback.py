@@ -115,7 +115,7 @@ def pace(t0: float, i: int, rate_hz: float) -> None:
 
 def write_config(path: str, port: int, autopilot_url: str | None, journal: str) -> None:
     """The TOML file ``gaze-inspect run`` reads: the same setup as :func:`bridge_config`."""
-    from bridge.demo import DEMO_INSPECTOR_KEEPOUT_M, DEMO_MIN_HEIGHT_M, DEMO_REGISTRATION_T_M, DEMO_REGISTRATION_YAW_DEG
+    from bridge.demo import DEMO_MIN_HEIGHT_M, DEMO_REGISTRATION_YAW_DEG, demo_registration
 
     lines = [
         "[zenoh]", 'mode = "peer"', f'listen = ["tcp/127.0.0.1:{port}"]', "scouting_multicast = false", "",
@@ -123,11 +123,11 @@ def write_config(path: str, port: int, autopilot_url: str | None, journal: str) 
         "[confirmation]", 'policy = "auto"', "",
     ]
     if autopilot_url:
-        t = ", ".join(str(v) for v in DEMO_REGISTRATION_T_M)
+        t = ", ".join(str(v) for v in demo_registration().translation_m)
         lines += [
             "[[drones]]", f'id = "{DRONE}"', 'adapter = "pymavlink"', f'url = "{autopilot_url}"', f'journal = "{journal}"', "",
             "[drones.registration]", f"yaw_deg = {DEMO_REGISTRATION_YAW_DEG}", f"translation_m = [{t}]", "",
-            "[drones.envelope]", f"min_height_m = {DEMO_MIN_HEIGHT_M}", f"inspector_keepout_m = {DEMO_INSPECTOR_KEEPOUT_M}", "",
+            "[drones.envelope]", f"min_height_m = {DEMO_MIN_HEIGHT_M}", "",
             "[drones.mission]", "resume_journal = false", "",
         ]
     with open(path, "w", encoding="utf-8") as f:

@@ -4,15 +4,21 @@ What runs, each part talking to the others only over its real protocol:
 
 - the fake PX4 autopilot (MAVLink 2 over UDP on a free 127.0.0.1 port),
 - the bridge runtime in its own Zenoh peer session, listening on ``tcp/127.0.0.1:<free port>``
-  with multicast scouting off, with auto confirmation and one drone (pymavlink by default),
-- the simulated headset in a second session connecting to it, faster than real time,
+  with multicast scouting off, with the field's gates on (operator confirmation, the inspector
+  keep-out) and one drone (pymavlink by default),
+- the simulated headset in a second session connecting to it, faster than real time; its
+  inspector confirms each placed MR drone on the command key, as a headset app's button would,
 - a monitor in a third session, whose lines are the live log and whose payloads feed the
   summary.
 
-The registration puts the headset's world origin (the inspector's eyes) 6 m north of the
-drone's home and 1.6 m above it, facing north, so the demo wall stands 7.5 m in front of the
-home point: take-off, transit and the camera poses all stay clear of it. The demo envelope
-allows photos from 0.5 m up, since the demo wall's lowest defect is 0.9 m above the floor.
+The inspector stands 3.5 m from the demo wall (`sitl_fixtures.headset_sim.DEMO_WALL_DISTANCE_M`),
+so the drone's 1.5 m standoff leaves 2 m to them: the default 2 m keep-out (a cylinder around
+their body) holds, and the approach comes straight down where the usual one would pass in front
+of them. The registration puts the headset's world origin (the inspector's eyes) 4 m north of
+the drone's home and 1.6 m above it, facing north, so the wall stands 7.5 m north of home and
+the take-off, the transit 5 m up and PX4's return to launch all stay clear of the inspector.
+The demo envelope allows photos from 0.5 m up, since the demo wall's lowest defect is 0.9 m
+above the floor.
 
 The demo succeeds (exit status 0) when every defect of the scene has a capture; it gives up
 after ``timeout_s`` with a message saying what is missing.
@@ -35,15 +41,10 @@ log = logging.getLogger(__name__)
 DEMO_HEADSET = "hl2-1"
 DEMO_DRONE = "d1"
 DEMO_REGISTRATION_YAW_DEG = 0.0
-DEMO_REGISTRATION_T_M = (6.0, 0.0, -1.6)  # eyes 6 m north of home, 1.6 m above it
+DEMO_EYES_NORTH_M = 4.0  # the inspector's eyes 4 m north of home ...
+DEMO_EYE_HEIGHT_M = 1.6  # ... and 1.6 m above it
 DEMO_MIN_HEIGHT_M = 0.5
-# The demo's virtual inspector stands 1.5 m from the wall, where the camera must be for the
-# 1.5 m minimum standoff: the keep-out would refuse every target, so the demo turns it off
-# (nobody is there). A field config keeps the default 2 m.
-DEMO_INSPECTOR_KEEPOUT_M = 0.0
-# The default inspector's seed. With the pipeline's defaults every seed 0-7 of P1-P3 finds each
-# demo defect once with no stray estimate (in-process, with MR drone feedback; docs/evaluation.md).
-DEMO_SEED = 0
+DEMO_SEED = 0  # the default inspector's seed (the figure over seeds 0-23 is in the README)
 MATCH_MARGIN_M = 0.15  # an estimate belongs to a true defect when its centre is this close to its outline
 
 
@@ -202,20 +203,29 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
-def demo_config(zenoh_port: int, autopilot_url: str, adapter: str, journal: str, speed: float) -> Any:
-    """The bridge configuration of the demo (auto confirmation, one drone, loopback peer)."""
-    from bridge.config import BridgeConfig, DroneSettings, RuntimeSettings
+def demo_registration(home_down_m: float = 0.0) -> Any:
+    """The demo's headset -> NED registration for a home at local down ``home_down_m``."""
+    from missions.registration import Registration
+
+    return Registration(DEMO_REGISTRATION_YAW_DEG, (DEMO_EYES_NORTH_M, 0.0, home_down_m - DEMO_EYE_HEIGHT_M))
+
+
+def demo_config(zenoh_port: int, autopilot_url: str, adapter: str, journal: str, speed: float, camera: str = "trigger",
+                home_down_m: float = 0.0) -> Any:
+    """The bridge configuration of the demo: the field defaults (operator confirmation, the
+    inspector keep-out, PX4's parameters) with one drone and a loopback peer."""
+    from bridge.config import BridgeConfig, DroneSettings, HeadsetSettings, RuntimeSettings
     from bridge.transport import loopback_settings
     from missions.config import EnvelopeConfig, MissionConfig
-    from missions.registration import Registration
 
     drone = DroneSettings(
         id=DEMO_DRONE,
         adapter=adapter,  # type: ignore[arg-type]
         url=autopilot_url,
         journal=journal,
-        registration=Registration(DEMO_REGISTRATION_YAW_DEG, DEMO_REGISTRATION_T_M),
-        envelope=EnvelopeConfig(min_height_m=DEMO_MIN_HEIGHT_M, inspector_keepout_m=DEMO_INSPECTOR_KEEPOUT_M),
+        camera=camera,
+        registration=demo_registration(home_down_m),
+        envelope=EnvelopeConfig(min_height_m=DEMO_MIN_HEIGHT_M),
         mission=MissionConfig(journal_path=journal, resume_journal=False),
     )
     # Let a sped-up headset through: its rate is 60 Hz x speed.
@@ -223,7 +233,8 @@ def demo_config(zenoh_port: int, autopilot_url: str, adapter: str, journal: str,
     return replace(
         BridgeConfig(source="<demo>"),
         zenoh=loopback_settings(listen_port=zenoh_port),
-        confirmation="auto",
+        confirmation="operator",
+        headsets=(HeadsetSettings(DEMO_HEADSET, frame="unity", drone=DEMO_DRONE),),
         runtime=RuntimeSettings(max_samples_per_s=rate, burst_samples=int(rate)),
         drones=(drone,),
     )
@@ -258,8 +269,10 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
     collector = Collector()
     try:
         port = free_tcp_port()
-        config = demo_config(port, px4.mavsdk_url, options.adapter, str(journal), options.speed)
-        say(f"fake PX4 on udp://127.0.0.1:{px4.port}; bridge Zenoh peer on tcp/127.0.0.1:{port} ({options.adapter} adapter)")
+        config = demo_config(port, px4.mavsdk_url, options.adapter, str(journal), options.speed, options.camera)
+        say(f"fake PX4 on udp://127.0.0.1:{px4.port}; bridge Zenoh peer on tcp/127.0.0.1:{port} ({options.adapter} adapter, "
+            f"{options.camera} camera)")
+        say(f"watch it: gaze-inspect monitor --connect tcp/127.0.0.1:{port}")
         runtime = BridgeRuntime(config)
         if options.record:
             from bridge.recording import record_runtime
@@ -278,7 +291,8 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
         time.sleep(0.3)  # let the sessions' declarations reach each other
         say(
             f"simulated inspector {DEMO_HEADSET} (seed {options.seed}) scanning the demo wall with "
-            f"{len(sim.inspector.scene.defects)} defects at {options.speed:g}x real time, watching its MR drone"
+            f"{len(sim.inspector.scene.defects)} defects {sim.config.wall_distance_m:g} m away at {options.speed:g}x real "
+            "time, watching its MR drone and confirming each placed one"
         )
         sim.start(headset_transport)
         timed_out = not _wait_for_end(sim, collector, runtime, options.timeout_s)

@@ -540,7 +540,25 @@ class Mission:
             self._set_state(PREFLIGHT, "journal's targets wait for the operator (resume)" if self._need_operator else "")
 
     def _tick_preflight(self, now: float, vs: VehicleState, dt: float) -> None:
-        if not self._queue or self._need_operator:
+        if not self._queue or self._need_operator or now < self._replan_after_s:
+            return
+        with self._lock:
+            queued = list(self._queue.values())
+        plans = [(t, self._plan(t, None)) for t in queued]
+        if not any(plan for _, plan in plans):  # nothing to fly yet: do not take off
+            waiting = []
+            for target, plan in plans:
+                if plan.blocked:
+                    self._announce_blocked(target, plan.reason)
+                    waiting.append(target.target_id)
+                else:
+                    with self._lock:
+                        self._queue.pop(target.target_id, None)
+                    self._reject_queued(target, plan.reason)
+            self._replan_after_s = now + _BLOCKED_REPLAN_S
+            reason = f"waiting: {', '.join(waiting)} blocked by the keep-out: step back" if waiting else ""
+            if waiting and self._reason != reason:
+                self._set_state(PREFLIGHT, reason)
             return
         problems = self._preflight_problems(vs)
         if problems:

@@ -7,7 +7,10 @@ be saved as a JSONL session (one sample object a line) for ``gaze-inspect replay
 
 With ``feedback`` the simulated inspector also watches its MR drone on
 ``<prefix>/headset/<id>/mr_drone`` (as the paper's participants watched the hologram): once it
-turns to "collecting" they keep tracing the defect until it is "placed".
+turns to "collecting" they keep tracing the defect until it is "placed". With ``confirm`` (the
+operator-confirmation policy, the field default) they then confirm each placed MR drone on the
+headset's command key, ``confirm_delay_s`` of stream time later, as a headset app's "confirm"
+button or voice command would; the replies are kept in ``replies``.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from pipeline.types import GazeSample
 log = logging.getLogger(__name__)
 
 SCENES = ("demo",)
+DEMO_WALL_DISTANCE_M = 3.5  # the inspector stands this far from the demo wall: a drone can fly between
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,16 +42,19 @@ class HeadsetSimConfig:
     speed: float = 1.0  # x real time; 0 = as fast as possible
     batch_samples: int = 4
     stop_when_found: bool = True  # end shortly after the last defect was inspected
-    feedback: bool = False  # watch our MR drone (<prefix>/headset/<id>/mr_drone) as the paper's inspectors did
+    feedback: bool = True  # watch our MR drone (<prefix>/headset/<id>/mr_drone) as the paper's inspectors did
     save_path: str | None = None  # JSONL session
+    confirm: bool = True  # confirm each placed MR drone on the command key (needs feedback)
+    confirm_delay_s: float = 1.0  # stream time from "placed" to the confirm (a person reads it, then says so)
+    wall_distance_m: float = DEMO_WALL_DISTANCE_M
 
 
-def make_scene(name: str) -> Any:
+def make_scene(name: str, wall_distance_m: float = DEMO_WALL_DISTANCE_M) -> Any:
     """A ready-made scene by name."""
     from sitl_fixtures import scenes
 
     if name == "demo":
-        return scenes.demo_scene()
+        return scenes.demo_scene(wall_distance_m)
     raise ValueError(f"unknown scene {name!r}; one of {', '.join(SCENES)}")
 
 
@@ -57,7 +64,7 @@ def make_inspector(config: HeadsetSimConfig) -> Any:
     if config.inspector not in PRESETS:
         raise ValueError(f"unknown inspector {config.inspector!r}; one of {', '.join(PRESETS)}")
     return SimulatedInspector(
-        make_scene(config.scene),
+        make_scene(config.scene, config.wall_distance_m),
         PRESETS[config.inspector],
         seed=config.seed,
         stop_when_found=config.stop_when_found,
@@ -107,6 +114,12 @@ class HeadsetSim:
         self.config = config
         self.key = Keys(prefix).headset(config.headset_id, "gaze")
         self.mr_drone_key = Keys(prefix).headset(config.headset_id, "mr_drone")
+        self.command_key = Keys(prefix).headset(config.headset_id, "command")
+        self.reply_key = Keys(prefix).headset(config.headset_id, "command/reply")
+        self.replies: list[dict] = []  # the bridge's answers to our confirms
+        self._transport: Any = None
+        self._confirms = 0
+        self._timers: list[threading.Timer] = []
         self.inspector = make_inspector(config)
         self.stop_event = threading.Event()
         self.published_samples = 0
@@ -130,6 +143,29 @@ class HeadsetSim:
             self.inspector.notify(doc["state"], None if position is None else to_paper(self.config.frame, tuple(position)))
         except (ValueError, KeyError, TypeError) as e:
             log.warning("headset-sim: unusable mr_drone payload: %s", e)
+            return
+        if self.config.confirm and doc["state"] == "placed" and isinstance(doc.get("defect_id"), int):
+            delay_s = self.config.confirm_delay_s / self.config.speed if self.config.speed > 0 else 0.0
+            timer = threading.Timer(delay_s, self._send_confirm, args=(doc["defect_id"],))
+            timer.daemon = True
+            self._timers.append(timer)
+            timer.start()
+
+    def _send_confirm(self, defect_id: int) -> None:
+        """The inspector confirms the placed MR drone, as a headset app would."""
+        if self.stop_event.is_set() or self._transport is None:
+            return
+        self._confirms += 1
+        command = {"v": 1, "id": f"{self.config.headset_id}-sim-{self._confirms:04d}", "command": "confirm",
+                   "defect_id": defect_id}
+        log.info("headset-sim %s: confirm defect %d", self.config.headset_id, defect_id)
+        self._transport.put(self.command_key, json.dumps(command).encode())
+
+    def _on_reply(self, sample: Any) -> None:
+        try:
+            self.replies.append(json.loads(sample.payload.to_bytes()))
+        except ValueError:
+            log.warning("headset-sim: unusable command reply")
 
     def run(self, transport: Any) -> int:
         """Publish the whole session (or until ``stop()``); the number of samples published."""
@@ -142,7 +178,9 @@ class HeadsetSim:
             "headset-sim start id=%s scene=%s seed=%d speed=%s feedback=%s key=%s",
             cfg.headset_id, cfg.scene, cfg.seed, cfg.speed, cfg.feedback, self.key,
         )  # fmt: skip
+        self._transport = transport
         feedback = transport.subscribe(self.mr_drone_key, self._on_mr_drone) if cfg.feedback else None
+        replies = transport.subscribe(self.reply_key, self._on_reply) if cfg.feedback and cfg.confirm else None
         try:
             stream = batches(self.inspector.samples(cfg.frame), max(1, cfg.batch_samples))
             for group in paced(stream, cfg.speed, self.stop_event):
@@ -152,8 +190,9 @@ class HeadsetSim:
                 if save is not None:
                     save.writelines(json.dumps(sample_to_wire_dict(s)) + "\n" for s in group)
         finally:
-            if feedback is not None:
-                feedback.undeclare()
+            for sub in (feedback, replies):
+                if sub is not None:
+                    sub.undeclare()
             if save is not None:
                 save.close()
             self.done.set()
@@ -167,5 +206,7 @@ class HeadsetSim:
 
     def stop(self, timeout_s: float = 5.0) -> None:
         self.stop_event.set()
+        for timer in self._timers:
+            timer.cancel()
         if self._thread is not None:
             self._thread.join(timeout_s)

@@ -522,13 +522,13 @@ def _wall_scene(name: str, distance_m: float) -> tuple[Surface, Surface, ScanReg
     return w, f, ScanRegion("wall", (-1.75, 1.75), (-1.0, 1.0))
 
 
-def demo_scene() -> Scene:
-    """A 3.5 m x 2 m wall 1.5 m ahead with three 20-40 cm defects and a dozen distractors.
+def demo_scene(distance_m: float = 1.5) -> Scene:
+    """A 3.5 m x 2 m wall ``distance_m`` ahead with three 20-40 cm defects and a dozen distractors.
 
     At this distance the paper's metric thresholds (MSL <= 0.15 m for inspecting) are reachable
     by boundary tracing (a 3-4 deg step is 8-11 cm at 1.5 m, up to ~13 cm off to the side).
     """
-    w, f, region = _wall_scene("demo", 1.5)
+    w, f, region = _wall_scene("demo", distance_m)
     defects = (
         Defect.on_surface(w, DefectShape("spall", "small", radial_blob(5, 10, 0.28) * 0.15), (-0.8, -0.45), 15.0, "spall"),
         Defect.on_surface(w, DefectShape("efflorescence", "small", ellipse(0.19, 0.10)), (0.1, 0.45), 25.0, "efflorescence"),

@@ -20,6 +20,7 @@ from bridge.config import HeadsetSettings
 from bridge.demo import DEMO_DRONE, demo_config, free_tcp_port, match_rows
 from bridge.keys import Keys
 from bridge.runtime import BridgeRuntime
+from missions.config import MissionConfig
 from missions.registration import wrap_deg
 from sitl_fixtures.fake_px4 import FakePX4, FakePX4Config
 from sitl_fixtures.headset_sim import HeadsetSim, HeadsetSimConfig
@@ -27,9 +28,9 @@ from sitl_fixtures.headset_sim import HeadsetSim, HeadsetSimConfig
 from .conftest import Collect, wait_for
 
 K = Keys()
-SEED_A, SEED_B = 4, 7  # inspections in which the pipeline finds each of the demo wall's defects
+SEED_A, SEED_B = 0, 2  # inspections in which the pipeline finds each of the demo wall's defects
 SPEED = 8.0
-POS_TOL_M = 0.3  # the mission settles within pos_tol_m = 0.2 m before it shoots
+POS_TOL_M = MissionConfig().pos_tol_m  # the mission settles (window mean) within pos_tol_m before it shoots
 YAW_TOL_DEG = 4.0
 
 
@@ -225,36 +226,31 @@ def test_operator_confirmation_hands_the_target_to_the_mission(px4s, loopback, t
         runtime.stop()
 
 
-def test_a_target_inside_the_inspector_keepout_is_rejected_and_nothing_flies(px4s, loopback, tmp_path):
-    """The demo wall's camera poses are ~0.7-0.9 m from the inspector's eyes: with the field
-    default keep-out (2 m) every one is rejected with the distance, and the drone never arms."""
-    from bridge.config import RuntimeSettings
-    from missions.config import EnvelopeConfig
-
+def test_an_inspector_where_the_camera_must_be_makes_every_target_wait_and_nothing_flies(px4s, loopback, tmp_path):
+    """The inspector stands 1.5 m from the wall, where the camera must be for the 1.5 m minimum
+    standoff: no viewpoint up to 45 deg is clear of the 2 m keep-out, so every confirmed target
+    waits, announced as "blocked by the keep-out: step back", and the drone never arms."""
     px4 = px4s()
     port = free_tcp_port()
-    base = demo_config(port, px4.mavsdk_url, "pymavlink", str(tmp_path / "journal.sqlite3"), SPEED)
-    drone = replace(base.drones[0], envelope=replace(base.drones[0].envelope, inspector_keepout_m=EnvelopeConfig().inspector_keepout_m))
-    config = replace(base, drones=(drone,), runtime=RuntimeSettings(max_samples_per_s=50_000, burst_samples=50_000))
-    runtime = BridgeRuntime(config)
+    runtime = BridgeRuntime(demo_config(port, px4.mavsdk_url, "pymavlink", str(tmp_path / "journal.sqlite3"), SPEED))
     runtime.start()
     try:
         client = loopback(connect_ports=[port])
         mission = Collect()
         client.subscribe(K.drone(DEMO_DRONE, "mission"), mission)
         wait_for(lambda: runtime.transport.session.info.peers_zid())
-        put_inspection(client, SEED_A)
+        sim = HeadsetSim(K.prefix, HeadsetSimConfig(seed=SEED_A, speed=SPEED, wall_distance_m=1.5)).start(client)
 
-        def rejected() -> list[dict]:
+        def decisions(name: str) -> list[dict]:
             return [m["data"] for m in mission.on(K.drone(DEMO_DRONE, "mission"))
-                    if m["kind"] == "target" and m["data"].get("decision") == "rejected"]
+                    if m["kind"] == "target" and m["data"].get("decision") == name]
 
-        wait_for(lambda: rejected(), timeout_s=30)
-        reason = rejected()[0]["reason"]
-        assert "from the inspector is inside the 2.00 m keep-out" in reason, reason
-        time.sleep(0.5)
-        accepted = [m for m in mission.on(K.drone(DEMO_DRONE, "mission")) if m["data"].get("decision") == "accepted"]
-        assert accepted == [] and not px4.state().armed
-        assert px4.record.messages("SET_POSITION_TARGET_LOCAL_NED", "in") == []
+        wait_for(lambda: len(decisions("blocked")) >= 2, timeout_s=60)
+        assert all("blocked by the keep-out: step back" in d["reason"] for d in decisions("blocked"))
+        assert decisions("rejected") == [] and all(r["status"] == "accepted" for r in sim.replies)
+        state = runtime.status()["drones"][DEMO_DRONE]
+        assert state["state"] == "PREFLIGHT" and "blocked by the keep-out" in state["reason"]
+        assert not px4.state().armed and px4.record.messages("SET_POSITION_TARGET_LOCAL_NED", "in") == []
+        sim.stop()
     finally:
         runtime.stop()

@@ -472,11 +472,19 @@ def test_a_target_blocked_by_the_inspector_waits_and_flies_once_they_step_back(t
     assert decision.accepted and "blocked by the keep-out" in decision.reason
     rig.mission.start(run_thread=False)
     rig.run(20)
-    assert rig.mission.state == "HOLDING" and "waiting: hl2/d0 blocked by the keep-out" in rig.mission.status()["reason"]
-    assert len(_decisions(rig, "blocked")) == 1 and rig.mission.status()["counts"]["done"] == 0
+    assert rig.mission.state == "PREFLIGHT" and "waiting: hl2/d0 blocked by the keep-out" in rig.mission.status()["reason"]
+    assert len(_decisions(rig, "blocked")) == 1 and "arm" not in rig.vehicle.names()  # it does not take off for it
     rig.mission.update_inspector("hl2", (0.0, -1.6, -5.0))  # steps back to north -5
     rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
     assert rig.mission.status()["counts"]["done"] == 1
+    # In the air, a new target blocked by them waits in HOLDING; it flies once they leave again.
+    rig.mission.update_inspector("hl2", (2.0, -2.5, 4.0))
+    assert rig.mission.submit(wall_target(1, east_m=2.0)).accepted
+    rig.run(2)
+    assert rig.mission.state == "HOLDING" and "hl2/d1 blocked" in rig.mission.status()["reason"]
+    rig.mission.update_inspector("hl2", (0.0, -1.6, -5.0))
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 2)
+    assert rig.mission.status()["counts"]["done"] == 2
 
 
 def test_an_inspector_walking_into_the_path_makes_the_mission_hold_until_clear(tmp_path):
