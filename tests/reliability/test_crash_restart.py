@@ -1,5 +1,6 @@
 """Crash and restart: ``kill -9`` of a ``gaze-inspect run --config ...`` process mid-mission, with
-a ``gaze-inspect headset-sim`` process driving it and the fake PX4 in this process (so its wire
+a ``gaze-inspect headset-sim`` process driving it (and confirming each placed MR drone: operator
+confirmation and the 2 m keep-out on, the demo's geometry) and the fake PX4 in this process (so its wire
 record can be read), then the same command again.
 
 After the kill the vehicle is left to PX4's offboard-loss failsafe (Hold in the fake) and gets
@@ -27,6 +28,7 @@ import time
 
 import pytest
 
+from bridge.demo import DEMO_EYE_HEIGHT_M, DEMO_EYES_NORTH_M, DEMO_MIN_HEIGHT_M, DEMO_REGISTRATION_YAW_DEG
 from bridge.keys import Keys
 from sitl_fixtures.fake_px4 import FakePX4, FakePX4Config
 
@@ -36,7 +38,7 @@ from .conftest import Collect, free_port, wait_for
 K = Keys()
 CLI = [sys.executable, "-m", "bridge.cli"]
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
-SEED = 4  # an inspection of the demo wall in which the pipeline finds all three defects
+SEED = 0  # an inspection of the demo wall (3.5 m away) in which the pipeline finds all three defects
 
 
 def write_config(path, zenoh_port: int, autopilot_url: str, journal: str, resume_unfinished: str) -> None:
@@ -50,7 +52,13 @@ max_samples_per_s = 6000.0
 burst_samples = 6000
 
 [confirmation]
-policy = "auto"
+policy = "operator"  # the simulated inspector confirms each placed MR drone on its command key
+
+[[headsets]]
+id = "hl2-1"
+
+[[operators]]
+id = "{rig.OPERATOR}"
 
 [[drones]]
 id = "d1"
@@ -58,12 +66,11 @@ url = "{autopilot_url}"
 journal = "{journal}"
 
 [drones.registration]
-yaw_deg = 0.0
-translation_m = [6.0, 0.0, -1.6]
+yaw_deg = {DEMO_REGISTRATION_YAW_DEG}
+translation_m = [{DEMO_EYES_NORTH_M}, 0.0, {-DEMO_EYE_HEIGHT_M}]
 
 [drones.envelope]
-min_height_m = 0.5
-inspector_keepout_m = 0.0  # the demo's virtual inspector stands where the camera must be
+min_height_m = {DEMO_MIN_HEIGHT_M}  # the keep-out stays at its default (2 m): the inspector stands 3.5 m from the wall
 
 [drones.mission]
 resume_unfinished = "{resume_unfinished}"

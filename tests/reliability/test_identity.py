@@ -38,7 +38,7 @@ def test_a_strangers_commands_and_gaze_are_ignored(fake_px4_factory, peers, tmp_
     The drone stays in Hold, the stranger gets no reply and no pipeline, and it is counted."""
     px4 = fake_px4_factory(**rig.FAST_FAKE)
     port = free_port()
-    runtime = BridgeRuntime(rig.config(port, px4.mavsdk_url, str(tmp_path / "j.sqlite3"), confirmation="auto"))
+    runtime = BridgeRuntime(rig.config(port, px4.mavsdk_url, str(tmp_path / "j.sqlite3")))
     runtime.start()
     try:
         op = rig.Operator(peers(connect_ports=[port]))
@@ -74,7 +74,7 @@ def test_a_command_flood_never_delays_the_operators_abort(fake_px4_factory, peer
     abort_reply_s = 2.0  # docs/security.md: an abort's reply under a flood (loaded CI machine)
     px4 = fake_px4_factory(**rig.FAST_FAKE)
     port = free_port()
-    runtime = BridgeRuntime(rig.config(port, px4.mavsdk_url, str(tmp_path / "j.sqlite3"), confirmation="auto"))
+    runtime = BridgeRuntime(rig.config(port, px4.mavsdk_url, str(tmp_path / "j.sqlite3")))
     runtime.start()
     stop = threading.Event()
     try:
@@ -125,10 +125,14 @@ def _defect_event(demo_samples) -> DefectEvent:
     raise AssertionError("the demo inspection places no defect")
 
 
-def _moved(event: DefectEvent, revision: int, dx_m: float) -> DefectEvent:
+def _moved(event: DefectEvent, revision: int, dx_m: float, up_m: float = 0.0) -> DefectEvent:
+    """A revision with the camera moved ``dx_m`` along x; with ``up_m`` camera and defect raised
+    that much (H's y points down)."""
     d = event.defect
-    pose = replace(d.pose, position_m=(d.pose.position_m[0] + dx_m, *d.pose.position_m[1:]))
-    return DefectEvent(replace(d, revision=revision, pose=pose), True)
+    x, y, z = d.pose.position_m
+    pose = replace(d.pose, position_m=(x + dx_m, y - up_m, z))
+    centre = (d.centre_m[0], d.centre_m[1] - up_m, d.centre_m[2])
+    return DefectEvent(replace(d, revision=revision, pose=pose, centre_m=centre), True)
 
 
 def test_a_revision_folds_in_only_close_to_the_confirmed_pose(fake_px4_factory, peers, tmp_path, demo_samples):
@@ -169,11 +173,11 @@ def test_a_revision_folds_in_only_close_to_the_confirmed_pose(fake_px4_factory, 
         reply = op.wait_reply(op.send("confirm", defect_id=did))
         assert reply["status"] == "accepted" and worker.submitted[did]["revision"] == 2
 
-        far = _moved(event, 3, 500.0)  # outside the envelope: the mission refuses it
+        far = _moved(event, 3, 0.0, up_m=500.0)  # above the envelope: the mission refuses it
         worker.confirmed[did] = replace(worker.confirmed[did], position_m=far.defect.pose.position_m)
         worker._on_defect(far)  # within tolerance of a (forced) confirmed pose: goes, refused
-        assert worker.submitted[did]["accepted"] is False
-        worker._on_defect(_moved(event, 4, 500.0))
+        assert worker.submitted[did]["accepted"] is False, worker.submitted[did]
+        worker._on_defect(_moved(event, 4, 0.0, up_m=500.0))
         assert did in worker.pending  # after a refusal, a revision is a new placed MR drone
     finally:
         runtime.stop()

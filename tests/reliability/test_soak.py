@@ -2,7 +2,7 @@
 
 An accelerated long session: the demo inspection again and again (a new headset id and seed
 each time, published at 60x real time) until at least an hour of gaze stream time has passed,
-two drones on two fake PX4s, auto confirmation, and random faults injected through the fakes'
+two drones on two fake PX4s, operator confirmation and the inspector keep-out on, and random faults injected through the fakes'
 faults API all along: MAVLink packet loss, latency, link cuts and autopilot reboots (and a
 battery swap now and then). An operator bot sends ``resume`` whenever a mission waits for one.
 
@@ -84,7 +84,9 @@ def test_faults_soak(tmp_path, peers):
     # RSS growth; the bridge's memory is what is measured.
     fakes = [FakePX4(FakePX4Config(listen="udp://127.0.0.1:0", seed=i, record_size=2000, **rig.FAST_FAKE)).start() for i in range(2)]
     port = free_port()
-    base = rig.config(port, fakes[0].mavsdk_url, str(tmp_path / "d1.sqlite3"), confirmation="auto",
+    # the field defaults: operator confirmation (each simulated inspector confirms its placed MR
+    # drones on its command key) and the demo's 2 m keep-out, the inspector 3.5 m from the wall
+    base = rig.config(port, fakes[0].mavsdk_url, str(tmp_path / "d1.sqlite3"),
                       dwell_s=0.2, settle_timeout_s=20.0, link_loss_pause_s=0.5)  # fmt: skip
     d1 = replace(base.drones[0], envelope=replace(base.drones[0].envelope, max_speed_m_s=5.0))
     d2 = replace(d1, id="d2", url=fakes[1].mavsdk_url, journal=str(tmp_path / "d2.sqlite3"),
