@@ -1,21 +1,39 @@
-"""The bridge runtime: Zenoh gaze in, one pipeline per headset, events out, confirmed targets
-to the drone's mission, operator commands, a queryable status.
+"""The bridge runtime: Zenoh gaze in, one pipeline per listed headset, events out, confirmed
+targets to the drone's mission, operator commands, a queryable status.
+
+Who is obeyed: headsets in ``[[headsets]]`` (gaze and commands on their own keys) and operators
+in ``[[operators]]`` (commands on ``<prefix>/operator/<id>/command`` naming a headset). Anyone
+else's gaze and commands are counted and dropped on the Zenoh thread, unparsed, unless
+``[runtime] allow_unlisted_headsets`` (development: unlisted headsets then share at most
+``max_headsets`` slots, freed when idle).
 
 Threads and ordering:
 
 - The gaze subscriber's callback (a Zenoh thread) checks the payload size, decodes it
-  (``bridge.codec``, strict, never raises), takes tokens from the headset's bucket and either
-  runs a small payload's pipeline step itself (at most ``INLINE_MAX_SAMPLES`` samples and
-  nothing of that headset queued: a thread hand-off per payload cost more than the pipeline)
-  or queues the samples for the headset's lane, at most ``queue_payloads`` payloads deep. A headset that floods
-  is cut to its rate, and when its share of the queue is full its new payloads are dropped and
-  counted; the other headsets are untouched.
+  (``bridge.codec``, strict, never raises), takes tokens from the headset's bucket (rejected
+  items cost tokens too) and either runs a small payload's pipeline step itself (at most
+  ``INLINE_MAX_SAMPLES`` samples and nothing of that headset queued: a thread hand-off per
+  payload cost more than the pipeline) or queues the samples for the headset's lane, at most
+  ``queue_payloads`` payloads deep. A headset that floods is cut to its rate, and when its share
+  of the queue is full its new payloads are dropped and counted; the other headsets are
+  untouched. Before the pipeline, ``bridge.guards.SampleClockGuard`` holds back a jump ahead of
+  the stream clock until the stream continues from it.
 - A fixed pool of ``WORKER_LANES`` threads runs the pipelines. Each headset is bound to one
   lane, so its payloads run in arrival order; a lane drains everything queued at once and runs
   each headset's payloads as one batch, and publishes the events in the headset's wire frame.
   (A thread per headset cost more in thread hand-offs and GIL contention than the pipelines
-  themselves; a flooding headset is cut by its token bucket before it reaches a lane.)
-- Commands go through their own queue and thread, so a confirm is never stuck behind gaze.
+  themselves; a flooding headset is cut by its token bucket before it reaches a lane.) A defect
+  found on the Zenoh thread is handed to the lane, so a mission submit never holds up gaze.
+- The inspector feed thread (``InspectorFeed``) hands each headset's newest eye position to its
+  drone's ``Mission.update_inspector``; a pipeline step only stores it, never waits for the
+  mission's lock.
+- Commands are queued per identity (aborts in a queue of their own, each at most
+  ``[runtime] command_queue`` deep) on the Zenoh thread; one command thread takes everything
+  queued, runs the aborts first and the rest in arrival order (``abort_first``), and replies on
+  the sender's reply key. A flood fills only its sender's queues.
+- Each drone is claimed with a Zenoh liveliness token (``<prefix>/drone/<id>/owner/<zid>``)
+  before its mission is built; a drone another bridge owns stays on standby (no MAVLink, no
+  journal) until that token goes away, then a take-over thread claims it and starts its mission.
 - Each drone's ``Mission`` runs its own thread; its events come back through ``on_event``
   and are published on the drone's keys.
 """

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -105,6 +106,7 @@ def test_bridge_rss_stays_bounded_under_hostile_traffic(peers, tmp_path, demo_sa
     proc = subprocess.Popen([sys.executable, "-m", "bridge.cli", "run", "--config", str(config)], stderr=subprocess.DEVNULL, env=env)
     attack_s = 40.0
     try:
+        wait_for(lambda: socket.socket().connect_ex(("127.0.0.1", port)) == 0, timeout_s=30)  # the bridge listens
         p = peers(connect_ports=[port])
         wait_for(lambda: p.session.info.peers_zid(), timeout_s=30)
         time.sleep(2.0)
