@@ -46,10 +46,12 @@ def trial_scene(k: int) -> Any:
 def bridge_config(port: int, autopilot_url: str | None, journal: str, max_samples_per_s: float = 1e7) -> Any:
     """A bridge config on ``tcp/127.0.0.1:port``: auto confirmation, no rate limit to speak of,
     and, with an autopilot URL, one drone set up as the demo's (registration, envelope)."""
-    from bridge.config import RuntimeSettings
+    from bridge.config import HeadsetSettings, RuntimeSettings
     from bridge.demo import demo_config
 
     cfg = demo_config(port, autopilot_url or "udpin://127.0.0.1:9", "pymavlink", journal, 1.0)
+    # the bridge runs listed headsets only: the fleet's ids (the demo's headset stays listed)
+    cfg = replace(cfg, headsets=cfg.headsets + tuple(HeadsetSettings(fleet_id(i)) for i in range(MAX_FLEET)))
     runtime = replace(cfg.runtime, max_samples_per_s=max_samples_per_s, burst_samples=int(max_samples_per_s),
                       queue_payloads=max(cfg.runtime.queue_payloads, 4096))
     assert isinstance(runtime, RuntimeSettings)
@@ -193,13 +195,21 @@ def _try_open(open_session: Callable[[], Any]) -> Any:
         return None
 
 
+MAX_FLEET = 1000  # headsets a benchmark bridge lists
+
+
+def fleet_id(i: int) -> str:
+    """The id of the fleet's ``i``-th headset."""
+    return f"hl2-{i:03d}"
+
+
 class HeadsetFleet:
     """``n`` headsets, each putting one gaze sample a put at ``rate_hz`` from one session, all
     replaying the same session (each into its own pipeline on the bridge); records put times."""
 
     def __init__(self, transport: Any, keys: Any, n: int, samples: list[GazeSample], rate_hz: float = 60.0, batch: int = 1):
         self.transport, self.n, self.samples, self.rate_hz, self.batch = transport, n, samples, rate_hz, batch
-        self.ids = [f"hl2-{i:03d}" for i in range(n)]
+        self.ids = [fleet_id(i) for i in range(n)]
         self.gaze_keys = [keys.headset(h, "gaze") for h in self.ids]
         self.put_times: dict[tuple[str, float], float] = {}
 

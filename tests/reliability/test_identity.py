@@ -68,8 +68,9 @@ def test_a_strangers_commands_and_gaze_are_ignored(fake_px4_factory, peers, tmp_
 
 
 def test_a_command_flood_never_delays_the_operators_abort(fake_px4_factory, peers, tmp_path):
-    """20,000 commands on a stranger's key and a configured headset's key flooding pauses:
-    the operator's abort is answered within ``ABORT_REPLY_S`` and PX4 holds. Before, a stranger's
+    """Commands on 50 strangers' keys and a configured headset's key flooding pauses, as fast
+    as one session puts them (up to 20,000 each): the operator's abort is answered within
+    ``abort_reply_s`` and PX4 holds. Before, a stranger's
     flood filled the one 1024-slot queue and the abort was never executed."""
     abort_reply_s = 2.0  # docs/security.md: an abort's reply under a flood (loaded CI machine)
     px4 = fake_px4_factory(**rig.FAST_FAKE)
