@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from bridge.commands.replay import load_pipeline_settings
+    from bridge.commands.replay import input_error, load_pipeline_settings, require_mcap
     from bridge.reporting import SessionError, load_session, write_report
 
     err = sys.stderr
@@ -47,11 +47,13 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else source.with_name(source.stem + "-report")
     try:
         pipeline_config, frame = load_pipeline_settings(args.config)
+        if source.suffix == ".mcap":
+            require_mcap(str(source))
         progress(f"loading {source}")
         session = load_session(source, args.headset, frame=args.frame or frame, pipeline_config=pipeline_config,
                                progress=progress)  # fmt: skip
     except (OSError, SessionError, ValueError) as e:  # ConfigError is a ValueError
-        print(f"gaze-inspect report: {e}", file=err)
+        print(f"gaze-inspect report: {input_error(e, args.session)}", file=err)
         return 2
     files = write_report(session, out, progress)
     progress(f"wrote {files.html} and {files.markdown} ({len(files.figures)} figures, {files.defects} defects)")

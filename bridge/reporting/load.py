@@ -127,6 +127,8 @@ def _load_jsonl(path: Path, headset_id: str, frame: str, pipeline_config: Any, p
             malformed += bool(decoded.rejected)
             for event in pipeline.push_batch(decoded.samples):
                 builder.on_event(event_to_wire(event, frame))
+    for event in pipeline.flush():  # the end of the session closes the open fixation, as `replay` does
+        builder.on_event(event_to_wire(event, frame))
     session = builder.finish()
     session.notes.append("a gaze session without flight data: the defects were estimated here, none was flown to")
     if malformed:

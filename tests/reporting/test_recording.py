@@ -96,7 +96,9 @@ def test_replay_gives_exactly_the_recorded_events(recorded_session):
 def test_replay_command_reads_mcap(recorded_session, capsysbinary):
     from bridge.cli import main
 
-    assert main(["replay", str(recorded_session["path"]), "--quiet"]) == 0
+    # --no-flush: as the live bridge, which leaves the last candidate open (tests/bridge/test_replay_command.py
+    # and tests/reporting/test_replay_recording.py hold the default, which closes it)
+    assert main(["replay", str(recorded_session["path"]), "--quiet", "--no-flush"]) == 0
     captured = capsysbinary.readouterr()
     assert [json.loads(line) for line in captured.out.splitlines()] == _replay(recorded_session["path"])
     summary = captured.err.decode()
