@@ -52,10 +52,15 @@ def percentiles_ms(values_s: Sequence[float], qs: Iterable[float] = (50, 99)) ->
 
 
 def target_line(name: str, value: float, unit: str, op: str, target: float) -> str:
-    """``name  value unit   target op target   ok|MISSED`` (op is '<=' or '>=')."""
-    ok = value <= target if op == "<=" else value >= target
-    verdict = "ok" if ok else "MISSED"
-    return f"  {name:<44} {value:>12,.3f} {unit:<10} target {op} {target:g} {unit:<10} {verdict}"
+    """``name  value unit   target op target   met|missed`` (op is '<=' or '>='): the same two
+    words as the README's and docs/evaluation.md's Performance tables."""
+    verdict = "met" if met(value, op, target) else "missed"
+    return f"  {name:<58} {value:>12,.3f} {unit:<10} target {op} {target:g} {unit:<10} {verdict}"
+
+
+def met(value: float, op: str, target: float) -> bool:
+    """Whether ``value`` meets ``op target`` (a nan never does)."""
+    return value <= target if op == "<=" else value >= target
 
 
 def rss_bytes(pid: int | str = "self") -> int:

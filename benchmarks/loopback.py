@@ -194,35 +194,50 @@ def _try_open(open_session: Callable[[], Any]) -> Any:
 
 
 class HeadsetFleet:
-    """``n`` headsets, each putting one gaze sample a put at ``rate_hz`` from one session, all
-    replaying the same session (each into its own pipeline on the bridge); records put times."""
+    """``n`` headsets, each putting gaze at ``rate_hz`` (``batch`` samples a put), all replaying
+    the same session (each into its own pipeline on the bridge); records put times.
 
-    def __init__(self, transport: Any, keys: Any, n: int, samples: list[GazeSample], rate_hz: float = 60.0, batch: int = 1):
-        self.transport, self.n, self.samples, self.rate_hz, self.batch = transport, n, samples, rate_hz, batch
-        self.ids = [f"hl2-{i:03d}" for i in range(n)]
+    ``transport`` is one session for all the headsets, or a list of one session per headset
+    (real separate Zenoh sessions, as separate headset apps). A fleet can be a slice of a larger
+    one spread over processes: its headsets are ``first .. first + n - 1`` of ``total``, and the
+    puts of the whole fleet are spread evenly over each put interval."""
+
+    def __init__(self, transport: Any, keys: Any, n: int, samples: list[GazeSample], rate_hz: float = 60.0, batch: int = 1,
+                 first: int = 0, total: int | None = None):
+        self.transports = list(transport) if isinstance(transport, (list, tuple)) else [transport] * n
+        if len(self.transports) != n:
+            raise ValueError(f"{len(self.transports)} sessions for {n} headsets")
+        self.n, self.samples, self.rate_hz, self.batch = n, samples, rate_hz, batch
+        self.first, self.total = first, total or n
+        self.ids = [headset_id(first + i) for i in range(n)]
         self.gaze_keys = [keys.headset(h, "gaze") for h in self.ids]
         self.put_times: dict[tuple[str, float], float] = {}
 
-    def stream(self, seconds: float) -> int:
-        """Stream for ``seconds`` (or until the session ends); the number of samples put.
+    def stream(self, seconds: float, t0: float | None = None) -> int:
+        """Stream for ``seconds`` (or until the session ends) from monotonic ``t0`` (default now,
+        shared by the processes of one fleet); the number of samples put.
 
         Each put carries ``batch`` samples (a headset app sending every ``batch / rate`` s); the
         put time counts for all of them. The headsets are not in step: headset ``j`` puts
-        ``j / n`` of a put interval after headset 0, so the bridge sees an even stream of puts."""
+        ``j / total`` of a put interval after headset 0, so the bridge sees an even stream of puts."""
         from bridge.codec import encode_gaze
 
         count = min(len(self.samples), int(seconds * self.rate_hz)) // self.batch * self.batch
         groups = [self.samples[i : i + self.batch] for i in range(0, count, self.batch)]
         payloads = [encode_gaze(g) for g in groups]
-        t0 = time.monotonic()
-        puts_per_s = self.rate_hz / self.batch * self.n
-        k = 0
-        for group, payload in zip(groups, payloads):
-            for h, key in zip(self.ids, self.gaze_keys):
-                pace(t0 + (self.batch - 1) / self.rate_hz, k, puts_per_s)  # the batch's last sample is due
-                k += 1
+        t0 = time.monotonic() if t0 is None else t0
+        puts_per_s = self.rate_hz / self.batch * self.total
+        for g, (group, payload) in enumerate(zip(groups, payloads)):
+            for j, (h, key, transport) in enumerate(zip(self.ids, self.gaze_keys, self.transports)):
+                # the batch's last sample is due
+                pace(t0 + (self.batch - 1) / self.rate_hz, g * self.total + self.first + j, puts_per_s)
                 now = time.monotonic()
                 for s in group:
                     self.put_times[(h, s.t_s)] = now
-                self.transport.put(key, payload)
+                transport.put(key, payload)
         return count * self.n
+
+
+def headset_id(i: int) -> str:
+    """The benchmarks' id of headset ``i`` of a fleet."""
+    return f"hl2-{i:03d}"

@@ -1,19 +1,31 @@
 """Resident memory over a 1,000,000-sample session through the bridge's per-headset path
 (strict codec decode of 4-sample payloads, then the pipeline): the growth must stay < 10 MB.
 
-Run: python benchmarks/memory_rss.py [--samples 1000000] [--quick]
+Run: python benchmarks/memory_rss.py [--samples 1000000] [--session both|repeat|distinct] [--quick]
 
 The session is a simulated inspector searching the demo wall (defects, distractors, blinks),
 replayed back to back with its stream time shifted, so fixations, attention, collections and
-defect estimates (and repeat-look merges) keep happening for the whole run. RSS is read from
-/proc/self/statm every 50,000 samples; growth is the last reading minus the one after the
-first 100,000 samples (the imports, the first allocations and the window's steady state).
+defect estimates keep happening for the whole run. Two kinds of session, each in its own process
+(so one's freed memory does not hide the other's growth):
+
+- ``repeat``: the same wall every time, so each repeat look merges into the first defects
+  (a handful of defects, many repeat-look updates);
+- ``distinct``: each repetition moved 20 m further along x (eye, hits and all: the same
+  geometry at a new place), so every estimate is a new defect the pipeline keeps for later
+  merges: memory grows with the number of defects, and the figure says by how much each.
+
+RSS is read from /proc/self/statm every 50,000 samples; growth is the last reading minus the
+one after the first 100,000 samples (the imports, the first allocations and the window's
+steady state).
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import subprocess
+import sys
+from dataclasses import replace
 
 import benchlib
 import loopback
@@ -22,26 +34,33 @@ from pipeline import Pipeline
 
 BATCH = 4
 EVERY = 50_000
+MOVE_M = 20.0  # between repetitions of a distinct session: far beyond the merge margin (0.10 m)
+KINDS = ("repeat", "distinct")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=1_000_000)
-    ap.add_argument("--quick", action="store_true", help="120,000 samples (a smoke run)")
-    args = ap.parse_args()
-    if args.quick:
-        args.samples = 120_000
+def moved(samples, dx_m: float):
+    """The same samples with eye and hit points ``dx_m`` further along x (any wire frame)."""
+    def at(v):
+        return None if v is None else (v[0] + dx_m, v[1], v[2])
+
+    return [replace(s, origin=at(s.origin), hit=at(s.hit)) for s in samples]
+
+
+def run(kind: str, n_samples: int, quick: bool) -> None:
     from sitl_fixtures.scenes import demo_scene
 
     session = loopback.inspection(demo_scene(), stop_when_found=False)
     span_s = session[-1].t_s + 1.0
     pipeline = Pipeline(frame="unity")
     readings: list[tuple[int, int]] = []
+    defects_at: dict[int, int] = {0: 0}  # defects kept at each reading
     done = rep = 0
     gc.collect()
     readings.append((0, benchlib.rss_bytes()))
-    while done < args.samples:
-        samples = loopback.shifted(session, rep * span_s)[: args.samples - done]
+    while done < n_samples:
+        samples = loopback.shifted(session, rep * span_s)[: n_samples - done]
+        if kind == "distinct":
+            samples = moved(samples, rep * MOVE_M)
         rep += 1
         for i in range(0, len(samples), BATCH):
             pipeline.push_batch(decode_gaze(encode_gaze(samples[i : i + BATCH])).samples)
@@ -49,13 +68,16 @@ def main() -> None:
             done += len(samples[i : i + BATCH])
             if done // EVERY > before // EVERY:
                 readings.append((done, benchlib.rss_bytes()))
+                defects_at[done] = pipeline.stats["defects"]
     if readings[-1][0] != done:
         readings.append((done, benchlib.rss_bytes()))
-    base = next(rss for n, rss in readings if n >= min(100_000, done))
+    base_n, base = next((n, rss) for n, rss in readings if n >= min(100_000, done))
     last = readings[-1][1]
     stats = pipeline.stats
     figures = {
+        "session": kind,
         "samples": done,
+        "repetitions": rep,
         "rss_start_mb": readings[0][1] / 2**20,
         "rss_at_100k_mb": base / 2**20,
         "rss_end_mb": last / 2**20,
@@ -65,13 +87,39 @@ def main() -> None:
         "defects": stats["defects"],
         "defect_updates": stats["defect_updates"],
     }
-    print(benchlib.machine_line())
-    print(f"memory over {done:,} samples (codec + pipeline, one headset): {stats['fixations']:,} fixations, "
-          f"{stats['defects']} defects ({stats['defect_updates']} repeat-look updates)")
+    new_defects = stats["defects"] - defects_at.get(base_n, 0)
+    if kind == "distinct" and new_defects > 0:
+        figures["defects_after_100k"] = new_defects
+        figures["rss_growth_kb_per_defect"] = (last - base) / 1024 / new_defects
+    print(f"memory over {done:,} samples (codec + pipeline, one headset), {kind} session ({rep} repetitions): "
+          f"{stats['fixations']:,} fixations, {stats['defects']} defects ({stats['defect_updates']} repeat-look updates)")
     print("  RSS MB at " + ", ".join(f"{n // 1000}k={r / 2**20:.1f}" for n, r in readings[:: max(1, len(readings) // 10)]))
-    print(benchlib.target_line("RSS growth after the first 100k samples", figures["rss_growth_mb"], "MB", "<=", 10.0))
-    benchlib.record("memory_rss", figures, {"rss_growth_mb": "<= 10"}, quick=args.quick)
+    if "rss_growth_kb_per_defect" in figures:
+        print(f"  {figures['rss_growth_kb_per_defect']:.1f} kB of growth per defect kept after the first 100k samples "
+              f"({new_defects} defects; RSS grows in pages, so a short run reads 0)")
+    print(benchlib.target_line(f"RSS growth after the first 100k samples ({kind})", figures["rss_growth_mb"], "MB", "<=", 10.0))
+    benchlib.record("memory_rss", figures, {"rss_growth_mb": "<= 10"}, quick=quick)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--session", choices=[*KINDS, "both"], default="both",
+                    help="the same wall replayed (repeat looks merge), moved walls (every defect new), or both (default)")
+    ap.add_argument("--quick", action="store_true", help="120,000 samples (a smoke run)")
+    args = ap.parse_args()
+    if args.quick:
+        args.samples = 120_000
+    if args.session != "both":
+        run(args.session, args.samples, args.quick)
+        return 0
+    print(benchlib.machine_line(), flush=True)
+    rc = 0
+    for kind in KINDS:  # each in a fresh process
+        cmd = [sys.executable, __file__, "--session", kind, "--samples", str(args.samples), *(["--quick"] if args.quick else [])]
+        rc |= subprocess.call(cmd)
+    return rc
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
