@@ -16,6 +16,7 @@ killed process loses at most that much; the readers below stop cleanly at a trun
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import queue
@@ -351,6 +352,9 @@ def session_metadata(config: Any) -> dict[str, str]:
         drone = config.drone_for(headset.id)
         if drone is not None:
             meta[f"drone.{headset.id}"] = drone
+    for d in config.drones:  # the report draws the geofence, height band and inspector keep-out
+        if d.envelope is not None:
+            meta[f"envelope.{d.id}"] = json.dumps(dataclasses.asdict(d.envelope))
     return meta
 
 

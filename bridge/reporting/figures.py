@@ -1,13 +1,17 @@
 """The report's figures, drawn with matplotlib's Agg backend (no display needed).
 
 - ``attention_timeline``: FR, MFD and MSL against stream time with the focusing and inspecting
-  thresholds drawn and the focusing/inspecting periods shaded (the paper's Figure 6).
+  thresholds drawn (labelled beside the axes, off the curves), the focusing/inspecting periods
+  shaded and the collection windows that ended in an estimate marked (the paper's Figure 6).
 - ``defect_figure``: one defect as in the paper's Figure 7: (a) the convex hull area of the
-  collected fixations as they came in, (b) the fixations projected into the defect plane with
-  the hull, principal axes, the planned camera frame ``W x H`` and the camera's field at the
-  standoff, (c) the 5D camera pose in 3D.
-- ``flight_figure``: the vehicle track, targets and capture points in NED, from above and from
-  the side.
+  collected fixations as they came in, with Eq. 3's tolerance band, (b) the fixations projected
+  into the defect plane with the hull, principal axes, the frame ``W x H`` as SPEC 8 defines it
+  and the hull's extent along the image axes, (c), (d) from above and from the side: the
+  surface, the camera, its view rays and its footprint on the surface, the inspector and the
+  keep-out, the true outline when the session knows it.
+- ``flight_figure``: the vehicle track coloured by time, targets and capture points in NED, the
+  inspector with the keep-out cylinder and the envelope (geofence, height band), from above and
+  from the side.
 
 Each function returns a ``matplotlib.figure.Figure`` made without pyplot (so nothing global is
 kept); ``png_bytes`` renders one.
@@ -21,7 +25,7 @@ from typing import Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.patches import Polygon
+from matplotlib.patches import Circle, Polygon
 from matplotlib.ticker import MaxNLocator
 
 from bridge.reporting.model import DefectRecord, SessionData
@@ -30,6 +34,8 @@ from pipeline.frames import rot_x, rot_y
 
 LEVEL_COLOURS = {"focusing": "#f6d55c", "inspecting": "#ed553b"}  # shading of the periods
 THRESHOLD_COLOURS = {"focusing": "#b8860b", "inspecting": "#c0392b"}
+COLLECTION_COLOUR = "#173f5f"
+KEEPOUT_COLOUR = "#c0392b"
 DPI = 110
 
 
@@ -62,42 +68,54 @@ def level_periods(session: SessionData) -> list[tuple[str, float, float]]:
 
 
 def attention_timeline(session: SessionData) -> Figure:
-    """FR, MFD, MSL against time, thresholds and level periods (the paper's Figure 6)."""
-    fig = Figure(figsize=(10, 6.4), layout="constrained")
+    """FR, MFD, MSL against time, thresholds, level periods, collections (the paper's Figure 6)."""
+    from matplotlib.patches import Patch
+
+    fig = Figure(figsize=(11, 6.8), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     pts = session.attention
     t0 = pts[0].t_s if pts else 0.0
     t = np.array([p.t_s - t0 for p in pts])
     th = session.thresholds
-    msl_unit = "deg" if th.msl_unit == "deg" else "m"
+    angular = th.msl_unit == "deg"
+    msl_label = "mean saccade length (deg,\nvisual angle from the eye)" if angular else "mean saccade length (m)"
     series = [
         ("FR", np.array([p.fixation_rate for p in pts]), [("focusing", th.focusing_min_fr), ("inspecting", th.inspecting_min_fr)], "fixation rate (0-1)"),
-        ("MFD", np.array([p.mean_fixation_duration_s for p in pts]), [("inspecting", th.inspecting_min_mfd_s)], "mean fixation duration (s)"),
-        ("MSL", np.array([p.mean_saccade_length for p in pts]), [("focusing", th.focusing_max_msl), ("inspecting", th.inspecting_max_msl)], f"mean saccade length ({msl_unit})"),
+        ("MFD", np.array([p.mean_fixation_duration_s for p in pts]), [("inspecting", th.inspecting_min_mfd_s)], "mean fixation\nduration (s)"),
+        ("MSL", np.array([p.mean_saccade_length for p in pts]), [("focusing", th.focusing_max_msl), ("inspecting", th.inspecting_max_msl)], msl_label),
     ]  # fmt: skip
     periods = level_periods(session)
     for ax, (name, values, thresholds, label) in zip(axes, series):
         for level, start, end in periods:
             ax.axvspan(start - t0, end - t0, color=LEVEL_COLOURS[level], alpha=0.25, linewidth=0)
+        for c in session.collections:  # a strip along the bottom of each panel
+            ax.axvspan(c.t_start_s - t0, c.t_end_s - t0, ymin=0.0, ymax=0.045, color=COLLECTION_COLOUR, linewidth=0)
         if len(t):
             ax.plot(t, values, color="#20639b", linewidth=1.3, label=name)
-        for level, value in thresholds:
+        for level, value in thresholds:  # labelled in the right margin, clear of the curve
             ax.axhline(value, color=THRESHOLD_COLOURS[level], linestyle="--", linewidth=1.2)
-            ax.annotate(f"{level} {value:g}", xy=(1.0, value), xycoords=("axes fraction", "data"),
-                        xytext=(-4, 2), textcoords="offset points", ha="right", fontsize=8, color="#555")  # fmt: skip
+            ax.annotate(f"{level} {value:g}", xy=(1.0, value), xycoords=("axes fraction", "data"), xytext=(4, 0),
+                        textcoords="offset points", ha="left", va="center", fontsize=8, color=THRESHOLD_COLOURS[level],
+                        annotation_clip=False)  # fmt: skip
+        finite = values[np.isfinite(values)] if len(values) else values
+        top = max([float(finite.max()) if len(finite) else 0.0, *(v for _, v in thresholds)])
+        ax.set_ylim(-0.04 * top if name != "FR" else -0.06, top * 1.12 if name != "FR" else 1.1)
         ax.set_ylabel(f"{name}\n{label}", fontsize=9)
         ax.grid(True, alpha=0.3)
         for defect in session.defects:
             ax.axvline(defect.t_s - t0, color="#173f5f", linewidth=0.8, alpha=0.7)
-    axes[0].set_ylim(-0.02, 1.05)
     for defect in session.defects:
-        axes[0].annotate(f"D{defect.defect_id}", xy=(defect.t_s - t0, 1.05), xycoords="data", fontsize=8,
+        axes[0].annotate(f"D{defect.defect_id}", xy=(defect.t_s - t0, 1.1), xycoords="data", fontsize=8,
                          ha="center", va="bottom", color="#173f5f", annotation_clip=False)  # fmt: skip
+    note = ("MSL is compared as the visual angle between consecutive fixations seen from the eye (this project's "
+            "default); the paper's Table I is in metres (preset \"paper\")") if angular else \
+        "MSL in metres, as the paper's Table I"  # fmt: skip
+    axes[2].set_title(note, fontsize=8, loc="left", color="#444")
     axes[-1].set_xlabel("stream time since the first attention update (s)")
-    from matplotlib.patches import Patch
-
-    handles = [Patch(color=c, alpha=0.4, label=f"{lvl}") for lvl, c in LEVEL_COLOURS.items()]
-    axes[0].legend(handles=handles, loc="upper left", fontsize=8, ncols=2, framealpha=0.8)
+    handles = [Patch(facecolor="white", edgecolor="#bbb", label="scanning (no shading)")]
+    handles += [Patch(color=c, alpha=0.4, label=lvl) for lvl, c in LEVEL_COLOURS.items()]
+    handles += [Patch(color=COLLECTION_COLOUR, label="collection that ended in an estimate")]
+    fig.legend(handles=handles, loc="outside lower center", fontsize=8, ncols=4, frameon=False)
     fig.suptitle(f"Attention of headset {session.headset_id}: {len(session.defects)} defect(s), "
                  f"{sum(1 for p in periods if p[0] == 'inspecting')} inspecting period(s)", fontsize=11)  # fmt: skip
     return fig
@@ -134,20 +152,67 @@ def camera_field_m(defect: DefectRecord, hfov_deg: float, vfov_deg: float) -> tu
     return 2 * d * math.tan(math.radians(hfov_deg) / 2), 2 * d * math.tan(math.radians(vfov_deg) / 2)
 
 
+def footprint_h(defect: DefectRecord, hfov_deg: float, vfov_deg: float) -> np.ndarray:
+    """Corners (4, 3) in H of what the planned camera sees on the defect's surface plane: its four
+    field-corner rays met with the plane through the centre (a trapezoid when the view is
+    oblique). Falls back to the field rectangle at the standoff when a ray misses the plane."""
+    axes = camera_axes(defect.pose.pan_deg, defect.pose.tilt_deg)
+    right, down, view = axes[:, 0], axes[:, 1], axes[:, 2]
+    cam, c = np.asarray(defect.pose.position_h, dtype=float), np.asarray(defect.centre_h, dtype=float)
+    n = np.asarray(defect.normal_h, dtype=float)
+    tx, ty = math.tan(math.radians(hfov_deg) / 2), math.tan(math.radians(vfov_deg) / 2)
+    corners = []
+    for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+        ray = view + sx * tx * right + sy * ty * down
+        denom = float(ray @ n)
+        dist = float((c - cam) @ n) / denom if abs(denom) > 1e-9 else -1.0
+        if not 0.0 < dist < 1e3:
+            return frame_corners_h(defect, *camera_field_m(defect, hfov_deg, vfov_deg))
+        corners.append(cam + dist * ray)
+    return np.array(corners)
+
+
+def inspector_eye_h(session: SessionData, defect: DefectRecord) -> np.ndarray | None:
+    """The inspector's eyes while they studied ``defect``: the mean eye origin of the fixations of
+    its collection (the last one before the estimate when no window is known); None if unknown."""
+    windows = [c for c in session.collections if c.defect_id == defect.defect_id]
+    lo, hi = (windows[-1].t_start_s, windows[-1].t_end_s) if windows else (-math.inf, defect.t_s)
+    origins = [f.origin_h for f in session.fixations if f.origin_h is not None and lo <= f.t_end_s <= hi]
+    if not origins:
+        before = [f.origin_h for f in session.fixations if f.origin_h is not None and f.t_end_s <= defect.t_s]
+        origins = before[-1:]
+    return np.mean(np.asarray(origins, dtype=float), axis=0) if origins else None
+
+
 def hull_area_history(points_2d: np.ndarray) -> np.ndarray:
     """``cvx(p_n)`` for n = 0..N-1: the hull area of the first n+1 points (0 when degenerate),
     all in the final estimate's plane (the pipeline re-projects with the running mean normal)."""
     return np.array([hull_2d(points_2d[: n + 1])[0] for n in range(len(points_2d))])
 
 
+def image_extent_m(defect: DefectRecord) -> tuple[float, float]:
+    """The hull's width and height along the planned camera's image axes (right, down): the
+    rectangle that holds the whole hull, which SPEC 8's ``W x H`` (max of the rotated extents)
+    can fall short of."""
+    hull = np.asarray(defect.hull_h, dtype=float).reshape(-1, 3)
+    if not len(hull):
+        return float("nan"), float("nan")
+    axes = camera_axes(defect.pose.pan_deg, defect.pose.tilt_deg)
+    local = (hull - np.asarray(defect.centre_h, dtype=float)) @ axes[:, :2]
+    return 2.0 * float(np.abs(local[:, 0]).max()), 2.0 * float(np.abs(local[:, 1]).max())
+
+
 def defect_figure(session: SessionData, defect: DefectRecord) -> Figure:
-    """The paper's Figure 7 for one defect: collection, plane geometry, 5D pose."""
-    fig = Figure(figsize=(17, 5.6), layout="constrained")
-    grid = fig.add_gridspec(1, 4, width_ratios=(1.0, 1.15, 0.42, 1.2))
+    """The paper's Figure 7 for one defect: collection, plane geometry, and the camera from above
+    and from the side."""
+    fig = Figure(figsize=(21, 5.9), layout="constrained")
+    grid = fig.add_gridspec(1, 6, width_ratios=(1.0, 1.1, 0.5, 0.95, 0.95, 0.5))
     ax_a = fig.add_subplot(grid[0])
     ax_b = fig.add_subplot(grid[1])
     ax_legend = fig.add_subplot(grid[2])
-    ax_c = fig.add_subplot(grid[3], projection="3d")
+    ax_top = fig.add_subplot(grid[3])
+    ax_side = fig.add_subplot(grid[4])
+    ax_legend2 = fig.add_subplot(grid[5])
     r = defect_plane(defect.normal_h)
     centre_2d = project(np.asarray(defect.centre_h, dtype=float).reshape(1, 3), r)[0, :2]
 
@@ -156,30 +221,42 @@ def defect_figure(session: SessionData, defect: DefectRecord) -> Figure:
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         return (project(pts, r)[:, :2] - centre_2d) * 100.0
 
-    _draw_collection(ax_a, defect, to_plane_cm(defect.collected_h))
+    _draw_collection(ax_a, session, defect, to_plane_cm(defect.collected_h))
     _draw_plane(ax_b, session, defect, to_plane_cm)
-    ax_legend.axis("off")
-    ax_legend.legend(*ax_b.get_legend_handles_labels(), loc="center left", fontsize=8, title="(b)", framealpha=0.9)
-    _draw_pose(ax_c, session, defect)
+    _draw_views(ax_top, ax_side, session, defect)
+    for ax, legend_ax, title in ((ax_b, ax_legend, "(b)"), (ax_top, ax_legend2, "(c), (d)")):
+        legend_ax.axis("off")
+        legend_ax.legend(*ax.get_legend_handles_labels(), loc="center left", fontsize=8, title=title, framealpha=0.9)
+    pose = defect.pose
+    limit = f", limited by {pose.standoff_limited_by}" if pose.standoff_limited_by else ""
+    view = f", {pose.viewpoint} viewpoint" if pose.viewpoint else ""
+    incidence = f" at {pose.incidence_deg:.0f}° incidence" if pose.incidence_deg is not None else ""
     fig.suptitle(
         f"Defect D{defect.defect_id} ({defect.surface}): {defect.width_m * 100:.1f} x {defect.height_m * 100:.1f} cm, "
-        f"area {defect.area_m2 * 1e4:.0f} cm², {len(defect.collected_h)} fixations, standoff {defect.pose.standoff_m:.2f} m",
+        f"area {defect.area_m2 * 1e4:.0f} cm², {len(defect.collected_h)} fixations; camera pan {pose.pan_deg:.1f}°, "
+        f"tilt {pose.tilt_deg:.1f}°, standoff {pose.standoff_m:.2f} m{limit}{view}{incidence}, GSD {pose.gsd_mm_per_px:.2f} mm/px",
         fontsize=11,
     )
     return fig
 
 
-def _draw_collection(ax, defect: DefectRecord, fix_cm: np.ndarray) -> None:
+def _draw_collection(ax, session: SessionData, defect: DefectRecord, fix_cm: np.ndarray) -> None:
     ax.set_title("(a) collection: hull area of the fixations so far", fontsize=10)
     areas_cm2 = hull_area_history(fix_cm)
     n = np.arange(len(areas_cm2))
+    k, frac = session.thresholds.history, session.thresholds.convergence_fraction
     if len(n):
         ax.plot(n, areas_cm2, marker="o", markersize=3.5, color="#20639b", label="cvx(p_n)")
+        if len(n) > k:
+            prev = np.array([areas_cm2[i - k : i].mean() for i in range(k, len(n))])
+            band_lo = areas_cm2[k:] * (1.0 - frac)
+            ax.fill_between(n[k:], band_lo, areas_cm2[k:], color="#ed553b", alpha=0.3, linewidth=0)
+            ax.plot(n[k:], band_lo, color="#ed553b", linewidth=0.8, linestyle=":",
+                    label=f"Eq. 3: (1 - {frac:g}) cvx(p_n)")  # fmt: skip
+            ax.plot(n[k:], prev, color="#3caea3", linestyle="--", linewidth=1,
+                    label=f"mean of the previous {k}: stop at or above the line")  # fmt: skip
         ax.plot(n[-1], areas_cm2[-1], marker="*", markersize=12, color="#ed553b",
                 label=f"stop: {defect.end_reason}", linestyle="none")  # fmt: skip
-        if len(n) >= 6:
-            prev = np.array([areas_cm2[i - 5 : i].mean() for i in range(5, len(n))])
-            ax.plot(n[5:], prev, color="#3caea3", linestyle="--", linewidth=1, label="mean of the previous 5")
         ax.legend(fontsize=8, loc="lower right")
     else:
         ax.text(0.5, 0.5, "no collected fixations in the session", ha="center", transform=ax.transAxes)
@@ -188,40 +265,65 @@ def _draw_collection(ax, defect: DefectRecord, fix_cm: np.ndarray) -> None:
     ax.grid(True, alpha=0.3)
 
 
+def _closed(points: np.ndarray) -> np.ndarray:
+    return np.vstack([points, points[:1]]) if len(points) else points
+
+
 def _draw_plane(ax, session: SessionData, defect: DefectRecord, to_plane_cm) -> None:
-    ax.set_title("(b) in the defect plane: hull, principal axes, camera frame", fontsize=10)
+    ax.set_title("(b) in the defect plane: hull, principal axes, frame", fontsize=10)
     fix = to_plane_cm(defect.collected_h)
     hull = to_plane_cm(defect.hull_h)
     if len(fix):
         sc = ax.scatter(fix[:, 0], fix[:, 1], c=np.arange(len(fix)), cmap="viridis", s=22, zorder=3,
-                        label="fixations")  # fmt: skip
+                        label="fixations (colour: order)")  # fmt: skip
         bar = ax.figure.colorbar(sc, ax=ax, label="fixation order", shrink=0.7, location="bottom", pad=0.02)
         bar.locator = MaxNLocator(integer=True)
         bar.update_ticks()
     if len(hull) >= 3:
         ax.add_patch(Polygon(hull, closed=True, fill=True, facecolor="#20639b22", edgecolor="#20639b",
                              linewidth=1.6, label=f"convex hull, {defect.area_m2 * 1e4:.0f} cm²"))  # fmt: skip
+    shown = [p for p in (fix, hull) if len(p)]
+    if defect.true_outline_h:
+        true = to_plane_cm(defect.true_outline_h)
+        ax.plot(*_closed(true).T, color="#8e44ad", linewidth=1.4, linestyle="-.", label="true outline")
+        shown.append(true)
     # Principal axes: theta_z is the major axis angle from the projected x axis.
     a = math.radians(defect.theta_z_deg)
     major, minor = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
     for vec, length_m, name, colour in ((major, defect.width_m, "w", "#ed553b"), (minor, defect.height_m, "h", "#3caea3")):
         half = vec * length_m * 50.0
         ax.annotate("", xy=half, xytext=-half, arrowprops=dict(arrowstyle="<->", color=colour, linewidth=1.6))
-        ax.plot([], [], color=colour, linewidth=1.6, label=f"{name} = {length_m * 100:.1f} cm")
+        ax.plot([], [], color=colour, linewidth=1.6, label=f"{name} = {length_m * 100:.1f} cm")  # the arrow's legend entry
     ax.plot(0.0, 0.0, marker="+", markersize=12, color="k", linestyle="none", label="centre p_cvx")
-    planned = to_plane_cm(frame_corners_h(defect, defect.pose.frame_width_m, defect.pose.frame_height_m))
+    pose = defect.pose
+    planned = to_plane_cm(frame_corners_h(defect, pose.frame_width_m, pose.frame_height_m))
     ax.add_patch(Polygon(planned, closed=True, fill=False, edgecolor="#173f5f", linestyle="--", linewidth=1.3,
-                         label=f"frame W x H = {defect.pose.frame_width_m * 100:.0f} x {defect.pose.frame_height_m * 100:.0f} cm"))  # fmt: skip
+                         label=f"W x H = {pose.frame_width_m * 100:.0f} x {pose.frame_height_m * 100:.0f} cm "
+                               "(SPEC 8: max of the rotated extents)"))  # fmt: skip
+    ew, eh = image_extent_m(defect)
+    if math.isfinite(ew):
+        held = to_plane_cm(frame_corners_h(defect, ew, eh))
+        ax.add_patch(Polygon(held, closed=True, fill=False, edgecolor="#555", linestyle=":", linewidth=1.3,
+                             label=f"the hull's extent in the image axes: {ew * 100:.0f} x {eh * 100:.0f} cm"))  # fmt: skip
+        shown.append(held)
+        if pose.frame_width_m < ew - 1e-3 or pose.frame_height_m < eh - 1e-3:
+            sf = session.camera.safety_factor
+            ax.text(0.01, 0.01, f"W x H as printed falls short of the hull here;\nthe camera frames {sf:g} x W x H "
+                    f"= {sf * pose.frame_width_m * 100:.0f} x {sf * pose.frame_height_m * 100:.0f} cm or more",
+                    transform=ax.transAxes, fontsize=7.5, va="bottom", color="#444")  # fmt: skip
+    shown.append(planned)
+    extent = float(np.abs(np.vstack(shown)).max()) * 1.2
+    foot = footprint_h(defect, session.camera.hfov_deg, session.camera.vfov_deg)
+    foot_cm = to_plane_cm(foot)
     fw, fh = camera_field_m(defect, session.camera.hfov_deg, session.camera.vfov_deg)
-    field = to_plane_cm(frame_corners_h(defect, fw, fh))
-    shown = [p for p in (fix, hull, planned) if len(p)]
-    extent = float(np.abs(np.vstack(shown)).max()) * 1.25
-    field_label = f"camera field at {defect.pose.standoff_m:.2f} m: {fw:.2f} x {fh:.2f} m"
-    if float(np.abs(field).max()) <= 2.0 * extent:
-        ax.add_patch(Polygon(field, closed=True, fill=False, edgecolor="#888", linewidth=1.0, label=field_label))
-        extent = max(extent, float(np.abs(field).max()) * 1.05)
+    if float(np.abs(foot_cm).max()) <= 2.0 * extent:  # drawn only when it fits with the rest readable
+        ax.add_patch(Polygon(foot_cm, closed=True, fill=False, edgecolor="#e67e22", linewidth=1.2,
+                             label="camera footprint on the surface"))  # fmt: skip
+        extent = max(extent, float(np.abs(foot_cm).max()) * 1.05)
     else:
-        ax.plot([], [], color="#888", linewidth=1.0, label=field_label + " (beyond the plot)")
+        ax.text(0.99, 0.99, f"camera footprint ({fw:.2f} x {fh:.2f} m at {defect.pose.standoff_m:.2f} m)\n"
+                "is larger than this view: see (c), (d)", transform=ax.transAxes, fontsize=7.5, ha="right", va="top",
+                color="#e67e22")  # fmt: skip
     ax.set_xlim(-extent, extent)
     ax.set_ylim(extent, -extent)  # H's y points down: show the plane as the viewer faces it
     ax.set_aspect("equal")
@@ -230,51 +332,78 @@ def _draw_plane(ax, session: SessionData, defect: DefectRecord, to_plane_cm) -> 
     ax.grid(True, alpha=0.3)
 
 
-def _display(p: np.ndarray) -> np.ndarray:
-    """H (x right, y down, z forward) to plotting axes (x right, z forward, up)."""
+def _top(p) -> np.ndarray:
+    """H (x right, y down, z forward) seen from above: (x right, z forward)."""
     p = np.asarray(p, dtype=float).reshape(-1, 3)
-    return np.column_stack([p[:, 0], p[:, 2], -p[:, 1]])
+    return np.column_stack([p[:, 0], p[:, 2]])
 
 
-def _draw_pose(ax, session: SessionData, defect: DefectRecord) -> None:
+def _side(p) -> np.ndarray:
+    """H seen from the side (from the inspector's right): (z forward, up)."""
+    p = np.asarray(p, dtype=float).reshape(-1, 3)
+    return np.column_stack([p[:, 2], -p[:, 1]])
+
+
+def _draw_views(ax_top, ax_side, session: SessionData, defect: DefectRecord) -> None:
+    """From above and from the side (headset frame): the surface, the camera with its view rays
+    and footprint, the hull (and true outline), the inspector and the keep-out cylinder."""
     pose = defect.pose
-    limit = f" ({pose.standoff_limited_by})" if pose.standoff_limited_by else ""
-    ax.set_title(f"(c) 5D pose: pan {pose.pan_deg:.1f}°, tilt {pose.tilt_deg:.1f}°\n"
-                 f"d = {pose.standoff_m:.2f} m{limit}\nGSD {pose.gsd_mm_per_px:.2f} mm/px", fontsize=10)  # fmt: skip
-    if defect.hull_h:
-        hull = _display(defect.hull_h)
-        closed = np.vstack([hull, hull[:1]])
-        ax.plot(closed[:, 0], closed[:, 1], closed[:, 2], color="#20639b", linewidth=1.6, label="hull")
-    if defect.collected_h:
-        fx = _display(defect.collected_h)
-        ax.scatter(fx[:, 0], fx[:, 1], fx[:, 2], s=8, color="#3caea3", label="fixations")
-    cam = _display(pose.position_h)[0]
-    centre = _display(defect.centre_h)[0]
-    ax.scatter(*cam, s=60, marker="s", color="#ed553b", label="camera")
-    ax.plot(*np.column_stack([cam, centre]), color="#ed553b", linestyle=":", linewidth=1.2)
-    fw, fh = camera_field_m(defect, session.camera.hfov_deg, session.camera.vfov_deg)
-    corners = _display(frame_corners_h(defect, fw, fh))
-    for corner in corners:
-        ax.plot(*np.column_stack([cam, corner]), color="#888", linewidth=0.7)
-    ring = np.vstack([corners, corners[:1]])
-    ax.plot(ring[:, 0], ring[:, 1], ring[:, 2], color="#888", linewidth=0.9, label="camera field")
-    normal = _display(defect.normal_h)[0]
-    tip = centre + normal * pose.standoff_m * 0.5
-    ax.plot(*np.column_stack([centre, tip]), color="k", linewidth=1.2, label="mean normal")
-    pts = np.vstack([corners, cam[None], centre[None]])
-    mid, half = (pts.max(0) + pts.min(0)) / 2, float(np.ptp(pts, axis=0).max()) / 2 * 1.1
-    ax.set_xlim(mid[0] - half, mid[0] + half)
-    ax.set_ylim(mid[1] - half, mid[1] + half)
-    ax.set_zlim(mid[2] - half, mid[2] + half)
-    ax.set_box_aspect((1, 1, 1), zoom=0.9)
-    ax.set_xlabel("x right (m)", fontsize=8)
-    ax.set_ylabel("z forward (m)", fontsize=8)
-    ax.set_zlabel("up (m)", fontsize=8, labelpad=-1)
-    ax.tick_params(labelsize=7)
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(5))
-    ax.view_init(elev=20, azim=-60)
-    ax.legend(fontsize=7, loc="upper left")
+    cam = np.asarray(pose.position_h, dtype=float)
+    centre = np.asarray(defect.centre_h, dtype=float)
+    normal = np.asarray(defect.normal_h, dtype=float)
+    foot = footprint_h(defect, session.camera.hfov_deg, session.camera.vfov_deg)
+    eye = inspector_eye_h(session, defect)
+    keepout = (session.envelope or {}).get("inspector_keepout_m")
+    span = max(float(np.linalg.norm(foot - centre, axis=1).max()), 0.5)
+    for ax, view, title, xlabel, ylabel in (
+        (ax_top, _top, "(c) from above", "x right (m)", "z forward (m)"),
+        (ax_side, _side, "(d) from the side", "z forward (m)", "up (m)"),
+    ):
+        n2 = view(normal)[0] - view(np.zeros(3))[0]
+        if math.hypot(*n2) > 0.3:  # the surface seen edge-on: its line through the centre
+            along = np.array([-n2[1], n2[0]]) / math.hypot(*n2)
+            c2 = view(centre)[0]
+            line = np.array([c2 - along * span * 1.6, c2 + along * span * 1.6])
+            ax.plot(line[:, 0], line[:, 1], color="#555", linewidth=3, solid_capstyle="butt", label="surface")
+        for corner in foot:  # the view rays to the footprint's corners
+            ax.plot(*view(np.vstack([cam, corner])).T, color="#bbb", linewidth=0.8)
+        ax.plot(*view(np.vstack([cam, centre])).T, color="#ed553b", linestyle=":", linewidth=1.2, label="line of sight")
+        ax.plot(*view(_closed(foot)).T, color="#e67e22", linewidth=2.2,
+                label="camera footprint on the surface")  # fmt: skip
+        if defect.hull_h:
+            ax.plot(*view(_closed(np.asarray(defect.hull_h))).T, color="#20639b", linewidth=2.0, label="hull")
+        if defect.true_outline_h:
+            ax.plot(*view(_closed(np.asarray(defect.true_outline_h))).T, color="#8e44ad", linestyle="-.", linewidth=1.4,
+                    label="true outline")  # fmt: skip
+        ax.plot(*view(cam)[0], marker="s", markersize=8, color="#ed553b", linestyle="none",
+                label=f"camera, d = {pose.standoff_m:.2f} m")  # fmt: skip
+        tip = centre + normal * min(pose.standoff_m, 1.0) * 0.4
+        ax.plot(*view(np.vstack([centre, tip])).T, color="k", linewidth=1.2, label="mean normal")
+        points = [view(foot), view(cam), view(centre)]
+        if eye is not None:
+            e2 = view(eye)[0]
+            ax.plot(*e2, marker="o", markersize=7, color="#3caea3", markeredgecolor="k", linestyle="none",
+                    label="inspector (eyes)")  # fmt: skip
+            points.append(view(eye))
+            if keepout:  # a vertical cylinder about the eyes: a circle from above, a band from the side
+                if view is _top:
+                    ax.add_patch(Circle(e2, keepout, facecolor=KEEPOUT_COLOUR, alpha=0.12, edgecolor=KEEPOUT_COLOUR,
+                                        linewidth=1.0, label=f"keep-out, r = {keepout:g} m"))  # fmt: skip
+                    points.append(np.array([e2 - keepout, e2 + keepout]))
+                else:
+                    ax.axvspan(e2[0] - keepout, e2[0] + keepout, color=KEEPOUT_COLOUR, alpha=0.12, linewidth=0)
+        pts = np.vstack(points)
+        mid, half = (pts.max(0) + pts.min(0)) / 2, float(np.ptp(pts, axis=0).max()) / 2 * 1.15 + 0.1
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    if eye is not None and not keepout:
+        ax_top.text(0.01, 0.01, "keep-out: not in the recording" if session.envelope is None else "keep-out: off",
+                    transform=ax_top.transAxes, fontsize=7.5, color="#444")  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- flight

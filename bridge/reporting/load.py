@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -21,6 +22,7 @@ from bridge.keys import Keys
 from bridge.reporting.model import (
     AttentionPoint,
     CaptureRecord,
+    CollectionWindow,
     DefectRecord,
     FixationRecord,
     MissionState,
@@ -84,6 +86,7 @@ def _load_mcap(path: Path, headset_id: str | None, pipeline_config: Any, progres
     config = _pipeline_config(pipeline_config if pipeline_config is not None else info.metadata.get("pipeline"))
     frame = info.metadata.get(f"frame.{hs}") or info.metadata.get("default_frame") or "unity"
     builder = _Builder(str(path), hs, frame, config, drone_hint=info.metadata.get(f"drone.{hs}"))
+    builder.session.metadata = dict(info.metadata)
     keys = Keys(info.prefix)
     total = sum(info.messages.values())
     for n, message in enumerate(iter_recorded(path), start=1):
@@ -164,14 +167,15 @@ class _Collection:
     armed: bool = True
     open: bool = False
     fixations: list[Vec3] = field(default_factory=list)
+    t_open_s: float = float("nan")  # when the open collection began
 
-    def on_level(self, level: str) -> None:
+    def on_level(self, level: str, t_s: float = float("nan")) -> None:
         if level != "inspecting":
             self.armed = True
             if level == "scanning":
                 self.open, self.fixations = False, []
         elif self.armed and not self.open:
-            self.armed, self.open, self.fixations = False, True, []
+            self.armed, self.open, self.fixations, self.t_open_s = False, True, [], t_s
 
     def take(self, count: int) -> list[Vec3]:
         """The fixations of the collection that just ended (the last ``count`` of them: a
@@ -191,6 +195,7 @@ class _Builder:
             att.focusing_min_fr, att.focusing_max_msl_deg if deg else att.focusing_max_msl_m,
             att.inspecting_min_fr, att.inspecting_max_msl_deg if deg else att.inspecting_max_msl_m,
             att.inspecting_min_mfd_s, att.msl_unit,
+            config.collection.convergence_fraction, config.collection.history,
         )  # fmt: skip
         self.session = SessionData(source, headset_id, frame, thresholds, config.camera)
         self._collection = _Collection()
@@ -215,13 +220,14 @@ class _Builder:
             self.session.attention.append(
                 AttentionPoint(_num(doc.get("t")), level, _num(doc.get("fr")), _num(doc.get("mfd_s")), _num(msl))
             )
-            self._collection.on_level(level)
+            self._collection.on_level(level, _num(doc.get("t")))
         elif kind == "fixation":
             centre, normal = self._h(doc.get("centre")), self._h(doc.get("normal"))
             if centre is None or normal is None:
                 return
             self.session.fixations.append(
-                FixationRecord(int(doc.get("index", -1)), _num(doc.get("t_start")), _num(doc.get("t_end")), centre, normal)
+                FixationRecord(int(doc.get("index", -1)), _num(doc.get("t_start")), _num(doc.get("t_end")), centre, normal,
+                               self._h(doc.get("origin")))  # fmt: skip
             )
             if self._collection.open:
                 self._collection.fixations.append(centre)
@@ -231,6 +237,8 @@ class _Builder:
     def _on_defect(self, doc: dict) -> None:
         did = int(doc["defect_id"])
         pose = doc.get("pose") or {}
+        if self._collection.open and math.isfinite(self._collection.t_open_s):
+            self.session.collections.append(CollectionWindow(self._collection.t_open_s, _num(doc.get("t")), did))
         count = int(doc.get("fixation_count", 0))
         carried = doc.get("fixations")
         if isinstance(carried, list):  # the collected centres, when the pipeline sends them
@@ -268,6 +276,8 @@ class _Builder:
                 aspect_indicator=_num(pose.get("aspect_indicator")),
                 frame_width_m=_num(pose.get("frame_width_m")),
                 frame_height_m=_num(pose.get("frame_height_m")),
+                viewpoint=pose.get("viewpoint"),
+                incidence_deg=_num(pose["incidence_deg"]) if isinstance(pose.get("incidence_deg"), (int, float)) else None,
             ),
             collected_h=collected,
             collected_from=origin,
@@ -321,6 +331,8 @@ class _Builder:
         s.drone_id = drone_id
         docs = self._drone_data.get(drone_id, []) if drone_id is not None else []
         s.has_flight = bool(docs)
+        envelope = s.metadata.get(f"envelope.{drone_id}") if drone_id is not None else None
+        s.envelope = _json(envelope.encode()) if envelope else None
         for doc, log_time_s in docs:
             self._on_mission(doc, log_time_s)
         return s
@@ -379,6 +391,7 @@ class _Builder:
         defect.target_ned_m = _vec(vt.get("position_ned_m")) or defect.target_ned_m
         defect.centre_ned_m = _vec(vt.get("defect_centre_ned_m")) or defect.centre_ned_m
         defect.normal_ned = _vec(vt.get("surface_normal_ned")) or defect.normal_ned
+        defect.inspector_ned_m = _vec(vt.get("inspector_ned_m")) or defect.inspector_ned_m
 
 
 def capture_gsd_mm_per_px(defect: DefectRecord, capture: CaptureRecord, camera: Any) -> float | None:

@@ -32,6 +32,8 @@ class Thresholds:
     inspecting_max_msl: float
     inspecting_min_mfd_s: float
     msl_unit: str  # "m" or "deg"
+    convergence_fraction: float = 0.01  # Eq. 3: cvx(p_n) - mean of the previous `history` <= this x cvx(p_n)
+    history: int = 5
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +43,16 @@ class FixationRecord:
     t_end_s: float
     centre_h: Vec3
     normal_h: Vec3
+    origin_h: Vec3 | None = None  # the mean eye position of its samples
+
+
+@dataclass(frozen=True, slots=True)
+class CollectionWindow:
+    """A collection that ended in an estimate: from the rise to inspecting to the defect event."""
+
+    t_start_s: float
+    t_end_s: float
+    defect_id: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +68,8 @@ class PlannedPose:
     aspect_indicator: float
     frame_width_m: float
     frame_height_m: float
+    viewpoint: str | None = None  # "pinhole", or the keep-out-aware alternative taken
+    incidence_deg: float | None = None  # between the view direction and the surface normal
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,6 +114,8 @@ class DefectRecord:
     target_ned_m: Vec3 | None = None  # planned camera position in NED
     centre_ned_m: Vec3 | None = None  # the defect centre in NED, when the mission said it
     normal_ned: Vec3 | None = None  # the surface normal in NED, when the mission said it
+    inspector_ned_m: Vec3 | None = None  # the inspector's eyes in NED, when the mission said it
+    true_outline_h: list[Vec3] | None = None  # the true outline, when the session knows it (a simulation)
     captures: list[CaptureRecord] = field(default_factory=list)
 
     @property
@@ -139,6 +155,9 @@ class SessionData:
     track: list[TrackPoint] = field(default_factory=list)
     mission_states: list[MissionState] = field(default_factory=list)
     captures: list[CaptureRecord] = field(default_factory=list)  # all, also those of no known defect
+    collections: list[CollectionWindow] = field(default_factory=list)
+    envelope: dict | None = None  # the drone's [drones.envelope] as recorded (None: not in the recording)
+    metadata: dict[str, str] = field(default_factory=dict)  # the recording's session metadata
     has_flight: bool = False  # mission data was recorded
     notes: list[str] = field(default_factory=list)  # what could not be read, for the report
 
