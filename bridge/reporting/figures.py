@@ -292,8 +292,8 @@ def _draw_plane(ax, session: SessionData, defect: DefectRecord, to_plane_cm) -> 
     major, minor = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
     for vec, length_m, name, colour in ((major, defect.width_m, "w", "#ed553b"), (minor, defect.height_m, "h", "#3caea3")):
         half = vec * length_m * 50.0
+        ax.plot([-half[0], half[0]], [-half[1], half[1]], color=colour, linewidth=1.6, label=f"{name} = {length_m * 100:.1f} cm")
         ax.annotate("", xy=half, xytext=-half, arrowprops=dict(arrowstyle="<->", color=colour, linewidth=1.6))
-        ax.plot([], [], color=colour, linewidth=1.6, label=f"{name} = {length_m * 100:.1f} cm")  # the arrow's legend entry
     ax.plot(0.0, 0.0, marker="+", markersize=12, color="k", linestyle="none", label="centre p_cvx")
     pose = defect.pose
     planned = to_plane_cm(frame_corners_h(defect, pose.frame_width_m, pose.frame_height_m))
@@ -410,17 +410,28 @@ def _draw_views(ax_top, ax_side, session: SessionData, defect: DefectRecord) -> 
 
 
 def flight_figure(session: SessionData) -> Figure:
-    """Track, targets and captures in NED: from above (east-north) and from the side."""
-    fig = Figure(figsize=(15, 5.2), layout="constrained")
+    """Track (coloured by time), targets and captures in NED, the inspector with the keep-out
+    cylinder and the envelope: from above (east-north) and from the side."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    fig = Figure(figsize=(16, 5.8), layout="constrained")
     top, side_n, side_e = fig.subplots(1, 3)
     track = np.array([p.position_ned_m for p in session.track]) if session.track else np.zeros((0, 3))
+    t_track = np.array([p.t_wall_s for p in session.track]) if session.track else np.zeros(0)
+    t0 = float(t_track[0]) if len(t_track) else 0.0
     targets = [(d, d.target_ned_m) for d in session.defects if d.target_ned_m is not None]
     caps = [c for c in session.captures if c.position_ned_m is not None]
+    eyes = _distinct([d.inspector_ned_m for d in session.defects if d.inspector_ned_m is not None])
+    env = session.envelope or {}
+    keepout = env.get("inspector_keepout_m") or 0.0
     views = (  # axes, which NED components (north 0, east 1, height = -down 3), labels
         (top, (1, 0), "east (m)", "north (m)", "from above"),
-        (side_n, (0, 3), "north (m)", "height above origin (m)", "side view: north and height"),
-        (side_e, (1, 3), "east (m)", "height above origin (m)", "side view: east and height"),
+        (side_n, (0, 3), "north (m)", "height above home (m)", "side view: north and height"),
+        (side_e, (1, 3), "east (m)", "height above home (m)", "side view: east and height"),
     )
+    line_collection = None
     for ax, components, xlabel, ylabel, title in views:
 
         def coord(p, components=components) -> tuple[np.ndarray, np.ndarray]:
@@ -428,14 +439,34 @@ def flight_figure(session: SessionData) -> Figure:
             with_height = np.concatenate([p, -p[..., 2:3]], axis=-1)
             return with_height[..., components[0]], with_height[..., components[1]]
 
+        if components[1] == 3:  # the envelope's height band
+            for h, name in ((env.get("min_height_m"), "min"), (env.get("max_height_m"), "max")):
+                if h is not None and (name == "min" or len(track) and h < 2.0 * float((-track[:, 2]).max()) + 2.0):
+                    ax.axhline(h, color="#7f8c8d", linestyle="-.", linewidth=1.0)
+                    ax.annotate(f"envelope {name} height {h:g} m", xy=(0.01, h), xycoords=("axes fraction", "data"),
+                                xytext=(0, 2), textcoords="offset points", fontsize=7.5, color="#555")  # fmt: skip
+        for eye in eyes:  # a vertical cylinder: a circle from above, a band from the side
+            ex, ey = coord(np.asarray(eye))
+            if components[1] == 3:
+                if keepout:
+                    ax.axvspan(ex - keepout, ex + keepout, color=KEEPOUT_COLOUR, alpha=0.12, linewidth=0)
+            elif keepout:
+                ax.add_patch(Circle((ex, ey), keepout, facecolor=KEEPOUT_COLOUR, alpha=0.12, edgecolor=KEEPOUT_COLOUR))
+            ax.plot(ex, ey, marker="o", markersize=8, color="#3caea3", markeredgecolor="k", linestyle="none")
         if len(track):
             x, y = coord(track)
-            ax.plot(x, y, color="#20639b", linewidth=1.2, label="vehicle track")
+            seg = np.stack([np.column_stack([x[:-1], y[:-1]]), np.column_stack([x[1:], y[1:]])], axis=1)
+            line_collection = LineCollection(seg, cmap="plasma", linewidth=1.6)
+            line_collection.set_array(t_track[1:] - t0)
+            ax.add_collection(line_collection)
             ax.plot(x[0], y[0], marker="o", color="#20639b", linestyle="none")
         for defect, target in targets:
             x, y = coord(np.asarray(target))
             ax.plot(x, y, marker="^", markersize=9, color="#f6d55c", markeredgecolor="k", linestyle="none")
-            ax.annotate(f"T{defect.defect_id}", xy=(x, y), xytext=(5, 5), textcoords="offset points", fontsize=8)
+            when = [c.t_wall_s for c in defect.captures if c.success and c.t_wall_s is not None]
+            timed = when and len(t_track) and components[1] == 3  # the side views say when (room for it)
+            label = f"T{defect.defect_id}" + (f" @{when[0] - t0:.0f} s" if timed else "")
+            ax.annotate(label, xy=(x, y), xytext=(5, 5), textcoords="offset points", fontsize=8)
             if defect.centre_ned_m is not None:
                 if defect.normal_ned is not None:  # the surface, as wide as the defect, across its normal
                     x0, y0 = coord(np.asarray(defect.centre_ned_m))
@@ -456,18 +487,76 @@ def flight_figure(session: SessionData) -> Figure:
         ax.set_ylabel(ylabel)
         ax.set_title(title, fontsize=10)
         ax.grid(True, alpha=0.3)
-        ax.set_aspect("equal", adjustable="datalim")
-    from matplotlib.lines import Line2D
-
+        ax.autoscale_view()
+        xlim, ylim = _widened(ax.get_xlim(), ax.get_ylim(), 1.25)
+        if components[1] != 3:  # the geofence from above, in a view fitted to the flight
+            _draw_geofence(ax, env)
+        ax.set_xlim(xlim)
+        ax.set_ylim(ylim)
+        ax.set_aspect("equal", adjustable="box")
+    if line_collection is not None:
+        fig.colorbar(line_collection, ax=[top, side_n, side_e], label="time since the first telemetry (s)",
+                     location="right", shrink=0.8, pad=0.01)  # fmt: skip
     legend = [
-        Line2D([], [], color="#20639b", label="vehicle track"),
+        Line2D([], [], color="#9c179e", linewidth=1.6, label="vehicle track (colour: time)"),
         Line2D([], [], marker="o", color="#20639b", linestyle="none", label="first telemetry"),
         Line2D([], [], marker="^", color="#f6d55c", markeredgecolor="k", linestyle="none", label="target (camera pose)"),
         Line2D([], [], marker="X", color="#ed553b", linestyle="none", label="defect centre"),
         Line2D([], [], color="#555", linewidth=3, label="surface at the defect"),
-        Line2D([], [], marker="*", color="#3caea3", markeredgecolor="k", markersize=10, linestyle="none", label="capture"),
+        Line2D([], [], marker="*", color="#3caea3", markeredgecolor="k", markersize=10, linestyle="none",
+               label="capture (T@ s: when)"),
     ]  # fmt: skip
-    top.legend(handles=legend, fontsize=8, loc="best")
+    if eyes:
+        legend.append(Line2D([], [], marker="o", color="#3caea3", markeredgecolor="k", linestyle="none", label="inspector (eyes)"))
+    if keepout and eyes:
+        legend.append(Patch(facecolor=KEEPOUT_COLOUR, alpha=0.25, label=f"keep-out: vertical cylinder r = {keepout:g} m"))
+    if env:
+        legend.append(Line2D([], [], color="#7f8c8d", linestyle="-.", label="envelope: geofence, height band"))
+    fig.legend(handles=legend, loc="outside lower center", fontsize=8, ncols=5, frameon=False)
+    missing = [] if session.envelope is not None else ["envelope and keep-out: not in this recording"]
+    if not eyes:
+        missing.append("inspector position: not in the mission data")
     fig.suptitle(f"Flight of drone {session.drone_id or '?'}: {len(targets)} target(s), "
-                 f"{sum(1 for c in session.captures if c.success)} capture(s), PX4 local NED", fontsize=11)  # fmt: skip
+                 f"{sum(1 for c in session.captures if c.success)} capture(s), PX4 local NED"
+                 + (f" ({'; '.join(missing)})" if missing else ""), fontsize=11)  # fmt: skip
     return fig
+
+
+def _widened(xlim, ylim, aspect: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Limits grown about their middle to a width/height ``aspect`` at equal scale, so the three
+    views get panels of one shape."""
+    (x0, x1), (y0, y1) = xlim, ylim
+    w, h = x1 - x0, y1 - y0
+    if w < aspect * h:
+        x0, x1 = (x0 + x1) / 2 - aspect * h / 2, (x0 + x1) / 2 + aspect * h / 2
+    else:
+        y0, y1 = (y0 + y1) / 2 - w / aspect / 2, (y0 + y1) / 2 + w / aspect / 2
+    return (x0, x1), (y0, y1)
+
+
+def _distinct(points: list, tol_m: float = 0.05) -> list:
+    """``points`` without near-repeats (the inspector stands still across targets)."""
+    out: list = []
+    for p in points:
+        if all(math.dist(p, q) > tol_m for q in out):
+            out.append(p)
+    return out
+
+
+def _draw_geofence(ax, env: dict) -> None:
+    """The envelope's geofence from above: its polygon or its north/east box (east across, north up)."""
+    polygon = env.get("polygon_ne_m")
+    if polygon:
+        ne = np.asarray(polygon, dtype=float)
+        ring = np.vstack([ne, ne[:1]])
+        ax.plot(ring[:, 1], ring[:, 0], color="#7f8c8d", linestyle="-.", linewidth=1.0, scalex=False, scaley=False)
+        what = f"geofence: {len(ne)}-vertex polygon"
+    elif env.get("box_north_m") and env.get("box_east_m"):
+        (n0, n1), (e0, e1) = env["box_north_m"], env["box_east_m"]
+        ax.plot([e0, e1, e1, e0, e0], [n0, n0, n1, n1, n0], color="#7f8c8d", linestyle="-.", linewidth=1.0,
+                scalex=False, scaley=False)  # fmt: skip
+        what = f"geofence N {n0:g}..{n1:g}, E {e0:g}..{e1:g} m"
+    else:
+        return
+    # the view is fitted to the flight (autoscale ignores the fence); say where the fence is
+    ax.text(0.01, 0.01, what, transform=ax.transAxes, fontsize=7.5, color="#555")
