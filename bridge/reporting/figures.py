@@ -25,7 +25,7 @@ from typing import Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Polygon
+from matplotlib.patches import Circle, Polygon, Rectangle
 from matplotlib.ticker import MaxNLocator
 
 from bridge.reporting.model import DefectRecord, SessionData
@@ -252,9 +252,9 @@ def _draw_collection(ax, session: SessionData, defect: DefectRecord, fix_cm: np.
             band_lo = areas_cm2[k:] * (1.0 - frac)
             ax.fill_between(n[k:], band_lo, areas_cm2[k:], color="#ed553b", alpha=0.3, linewidth=0)
             ax.plot(n[k:], band_lo, color="#ed553b", linewidth=0.8, linestyle=":",
-                    label=f"Eq. 3: (1 - {frac:g}) cvx(p_n)")  # fmt: skip
+                    label=f"Eq. 3 line: (1 - {frac:g}) cvx(p_n)")  # fmt: skip
             ax.plot(n[k:], prev, color="#3caea3", linestyle="--", linewidth=1,
-                    label=f"mean of the previous {k}: stop at or above the line")  # fmt: skip
+                    label=f"mean of the previous {k}")  # fmt: skip
         ax.plot(n[-1], areas_cm2[-1], marker="*", markersize=12, color="#ed553b",
                 label=f"stop: {defect.end_reason}", linestyle="none")  # fmt: skip
         ax.legend(fontsize=8, loc="lower right")
@@ -354,6 +354,7 @@ def _draw_views(ax_top, ax_side, session: SessionData, defect: DefectRecord) -> 
     foot = footprint_h(defect, session.camera.hfov_deg, session.camera.vfov_deg)
     eye = inspector_eye_h(session, defect)
     keepout = (session.envelope or {}).get("inspector_keepout_m")
+    above_eyes = (session.envelope or {}).get("inspector_keepout_above_eyes_m", 1.0)
     span = max(float(np.linalg.norm(foot - centre, axis=1).max()), 0.5)
     for ax, view, title, xlabel, ylabel in (
         (ax_top, _top, "(c) from above", "x right (m)", "z forward (m)"),
@@ -388,10 +389,12 @@ def _draw_views(ax_top, ax_side, session: SessionData, defect: DefectRecord) -> 
             if keepout:  # a vertical cylinder about the eyes: a circle from above, a band from the side
                 if view is _top:
                     ax.add_patch(Circle(e2, keepout, facecolor=KEEPOUT_COLOUR, alpha=0.12, edgecolor=KEEPOUT_COLOUR,
-                                        linewidth=1.0, label=f"keep-out, r = {keepout:g} m"))  # fmt: skip
+                                        linewidth=1.0, label=f"keep-out cylinder, r = {keepout:g} m"))  # fmt: skip
                     points.append(np.array([e2 - keepout, e2 + keepout]))
-                else:
-                    ax.axvspan(e2[0] - keepout, e2[0] + keepout, color=KEEPOUT_COLOUR, alpha=0.12, linewidth=0)
+                else:  # from the floor (below the view) to above_eyes over the eyes
+                    ax.add_patch(Rectangle((e2[0] - keepout, e2[1] - 100.0), 2 * keepout, 100.0 + above_eyes,
+                                           facecolor=KEEPOUT_COLOUR, alpha=0.12, edgecolor=KEEPOUT_COLOUR, linewidth=1.0))
+                    points.append(np.array([[e2[0] - keepout, e2[1] + above_eyes], [e2[0] + keepout, e2[1]]]))
         pts = np.vstack(points)
         mid, half = (pts.max(0) + pts.min(0)) / 2, float(np.ptp(pts, axis=0).max()) / 2 * 1.15 + 0.1
         ax.set_xlim(mid[0] - half, mid[0] + half)
@@ -426,6 +429,7 @@ def flight_figure(session: SessionData) -> Figure:
     eyes = _distinct([d.inspector_ned_m for d in session.defects if d.inspector_ned_m is not None])
     env = session.envelope or {}
     keepout = env.get("inspector_keepout_m") or 0.0
+    above_eyes = env.get("inspector_keepout_above_eyes_m", 1.0)
     views = (  # axes, which NED components (north 0, east 1, height = -down 3), labels
         (top, (1, 0), "east (m)", "north (m)", "from above"),
         (side_n, (0, 3), "north (m)", "height above home (m)", "side view: north and height"),
@@ -448,8 +452,9 @@ def flight_figure(session: SessionData) -> Figure:
         for eye in eyes:  # a vertical cylinder: a circle from above, a band from the side
             ex, ey = coord(np.asarray(eye))
             if components[1] == 3:
-                if keepout:
-                    ax.axvspan(ex - keepout, ex + keepout, color=KEEPOUT_COLOUR, alpha=0.12, linewidth=0)
+                if keepout:  # from the ground to above_eyes over the eyes
+                    ax.add_patch(Rectangle((ex - keepout, 0.0), 2 * keepout, ey + above_eyes, facecolor=KEEPOUT_COLOUR,
+                                           alpha=0.12, edgecolor=KEEPOUT_COLOUR, linewidth=1.0))  # fmt: skip
             elif keepout:
                 ax.add_patch(Circle((ex, ey), keepout, facecolor=KEEPOUT_COLOUR, alpha=0.12, edgecolor=KEEPOUT_COLOUR))
             ax.plot(ex, ey, marker="o", markersize=8, color="#3caea3", markeredgecolor="k", linestyle="none")
@@ -509,7 +514,8 @@ def flight_figure(session: SessionData) -> Figure:
     if eyes:
         legend.append(Line2D([], [], marker="o", color="#3caea3", markeredgecolor="k", linestyle="none", label="inspector (eyes)"))
     if keepout and eyes:
-        legend.append(Patch(facecolor=KEEPOUT_COLOUR, alpha=0.25, label=f"keep-out: vertical cylinder r = {keepout:g} m"))
+        legend.append(Patch(facecolor=KEEPOUT_COLOUR, alpha=0.25,
+                            label=f"keep-out: vertical cylinder r = {keepout:g} m, to {above_eyes:g} m above the eyes"))
     if env:
         legend.append(Line2D([], [], color="#7f8c8d", linestyle="-.", label="envelope: geofence, height band"))
     fig.legend(handles=legend, loc="outside lower center", fontsize=8, ncols=5, frameon=False)

@@ -130,3 +130,17 @@ def png_size(path: Path) -> tuple[int, int]:
     return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
 
 
+
+
+def hand_defect(hull_h, centre_h=(0.0, 0.0, 2.0), normal_h=(0.0, 0.0, -1.0), camera_h=(0.0, 0.0, 0.5), pan_deg=0.0,
+                tilt_deg=0.0, w_m=0.3, h_m=0.3, theta_z_deg=0.0, frame_m=(0.3, 0.3), defect_id=0) -> Any:
+    """A ``DefectRecord`` made by hand (H: x right, y down, z forward): by default a wall 2 m
+    ahead facing the eye, seen head-on by a camera 1.5 m from it."""
+    import math
+
+    from bridge.reporting.model import DefectRecord, PlannedPose
+
+    standoff = math.dist(camera_h, centre_h)
+    pose = PlannedPose(tuple(camera_h), pan_deg, tilt_deg, standoff, None, 0.5, 1.0, frame_m[0], frame_m[1])
+    return DefectRecord(defect_id, 0, 10.0, tuple(centre_h), tuple(normal_h), w_m, h_m, w_m * h_m, theta_z_deg, "wall",
+                        tuple(map(tuple, hull_h)), len(hull_h), 5.0, "converged", pose, collected_h=[tuple(p) for p in hull_h])

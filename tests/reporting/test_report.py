@@ -100,3 +100,41 @@ def test_report_of_a_jsonl_session_has_no_flight(tmp_path):
     md = files.markdown.read_text()
     assert "no flight in this session" in md and "1 malformed line(s)" in md
     assert md.count("## Defect D") == len(session.defects)
+
+
+def test_report_page_has_summary_captions_provenance_and_no_dead_link(session, tmp_path):
+    from html import escape as html_escape
+    from importlib.metadata import version
+
+    from bridge.reporting.document import DEFECT_COLUMNS, OMEGA_NOTE
+
+    files = write_report(session, tmp_path / "page", generated="2026-01-02 03:04 UTC")
+    html = files.html.read_text()
+    md = files.markdown.read_text()
+    assert "padding: 0 1.5em" in html  # room at the sides below the 1400 px column
+    # the summary table: a header and one row per defect
+    table = html.split("<table class='defects'>", 1)[1].split("</table>", 1)[0]
+    assert table.count("<tr>") == 1 + len(session.defects) and all(f"<th>{c}</th>" in table for c in DEFECT_COLUMNS[:3])
+    assert md.count("\n| D") == len(session.defects)
+    # a caption for every figure, and what Omega is
+    assert html.count("<figcaption>") == len(files.figures) and md.count("\n*") >= len(files.figures)
+    assert html_escape(OMEGA_NOTE) in html and OMEGA_NOTE in md
+    # the capture file is a path on the vehicle's camera: text, never a link
+    assert "<a " not in html and "href" not in html
+    for d in session.defects:
+        assert f"<code>{d.capture.file_url}</code>" in html and f"`{d.capture.file_url}`" in md
+    # when, by what, with what
+    assert "2026-01-02 03:04 UTC" in html and f"gaze-inspect {version('gaze-inspect')}" in html
+    assert "attention thresholds" in md and "confirmation policy | auto" in md
+
+
+def test_session_metadata_carries_the_envelope():
+    import json
+
+    from bridge.demo import demo_config
+    from bridge.recording import session_metadata
+
+    config = demo_config(7447, "udpin://127.0.0.1:9", "pymavlink", "journal.sqlite3", 1.0)
+    meta = session_metadata(config)
+    drone = config.drones[0]
+    assert json.loads(meta[f"envelope.{drone.id}"])["inspector_keepout_m"] == drone.envelope.inspector_keepout_m
