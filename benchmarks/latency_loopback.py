@@ -6,12 +6,17 @@ Run: python benchmarks/latency_loopback.py [--seconds 30] [--trials 30] [--quick
    a simulated inspection one sample a put at 60 Hz; a monitor session subscribes to the
    headset's attention key. An attention payload's ``t`` is the stream time of the sample that
    caused it, so each event is paired with that sample's put time (time.monotonic, one process).
-2. defect finalised -> first setpoint for it on the MAVLink wire (target p99 <= 20 ms). The
-   bridge flies one drone on the fake PX4 (pymavlink adapter, auto confirmation). Each trial is
-   one inspection of a defect at a new place on a wall; the moment the bridge publishes the
-   defect estimate is taken in-process (a wrapper around ``BridgeRuntime.publish``), the first
-   setpoint for it is the first SET_POSITION_TARGET_LOCAL_NED in the fake's wire record after
-   that moment that moves away from the setpoint held before it. After it the benchmark sends
+2. operator's confirm -> first setpoint for the defect on the MAVLink wire (target p99 <= 20
+   ms). The bridge flies one drone on the fake PX4 (pymavlink adapter) with the field gates on:
+   operator confirmation and the 2 m inspector keep-out, the inspector 3.5 m from the wall as in
+   the demo. The benchmark is the operator: it confirms each MR drone the bridge reports
+   ``placed``, at once, on the headset's command key (``loopback.Confirmer``); the time of that
+   put is where the latency starts (what the system adds after the person says go). Also
+   reported: from the moment the bridge publishes the defect estimate (in-process, a wrapper
+   around ``BridgeRuntime.publish``), which includes the MR drone event and the confirm's round
+   trip. Each trial is one inspection of a defect at a new place on the wall; the first setpoint
+   for it is the first SET_POSITION_TARGET_LOCAL_NED in the fake's wire record after that
+   moment that moves away from the setpoint held before it. After it the benchmark sends
    ``skip`` so the drone is holding (in OFFBOARD) again before the next trial; the first trial
    also takes off and is not counted.
 """
@@ -35,9 +40,7 @@ SEED_TRIES = 10  # seeds tried per place for a session that makes a defect
 
 
 def gaze_to_attention(seconds: float) -> dict:
-    from sitl_fixtures.scenes import demo_scene
-
-    samples = loopback.inspection(demo_scene(), stop_when_found=False)
+    samples = loopback.demo_session()
     samples = samples[: int(seconds * RATE_HZ)]
     put_times: dict[float, float] = {}
     received: list[tuple[float, float]] = []
@@ -88,6 +91,7 @@ def trial_sessions(trials: int) -> list[list]:
 
 def defect_to_setpoint(trials: int) -> dict:
     latencies: list[float] = []
+    from_confirm: list[float] = []
     published: list[float] = []
     sessions = trial_sessions(trials)
     with loopback.running(with_autopilot=True) as env:
@@ -98,11 +102,15 @@ def defect_to_setpoint(trials: int) -> dict:
         def publish(key: str, payload: dict) -> None:
             if payload.get("type") == "defect":
                 published.append(time.monotonic())
+                defect_ids.append(payload["defect_id"])
             original_publish(key, payload)
 
         runtime.publish = publish  # the in-process moment the estimate leaves the pipeline
         headset = env["open"]()
-        gaze_key = Keys(runtime.config.prefix).headset(loopback.HEADSET, "gaze")
+        keys = Keys(runtime.config.prefix)
+        gaze_key = keys.headset(loopback.HEADSET, "gaze")
+        operator = loopback.Confirmer(env["open"](), keys)
+        defect_ids: list[int] = []
         time.sleep(1.5)  # let the sessions' declarations reach each other
         took_off = False
         for k, samples in enumerate(sessions):
@@ -114,17 +122,20 @@ def defect_to_setpoint(trials: int) -> dict:
             if not loopback.wait_for(lambda: len(published) > before, 10.0, poll_s=0.01):
                 print(f"  trial {k}: no defect estimate; skipped")
                 continue
-            t_defect = published[before]
+            t_defect, did = published[before], defect_ids[before]
             flying = loopback.wait_for(lambda: mission.state in ("TRANSIT", "APPROACH"), 10.0 if took_off else 60.0, poll_s=0.01)
             first = flying and loopback.wait_for(lambda: _first_move(px4, t_defect), 1.0, poll_s=0.05)
             if not first:
                 print(f"  trial {k}: no setpoint for the defect; skipped")
             elif took_off:
                 latencies.append(first - t_defect)
+                if did in operator.confirmed_at:
+                    from_confirm.append(first - operator.confirmed_at[did])
             took_off = took_off or bool(first)
             mission.command("skip")
             loopback.wait_for(lambda: mission.state == "HOLDING" and not mission.status()["queued"], 30.0, poll_s=0.01)
-    return {"trials": len(latencies), **{f"defect_to_setpoint_{k}": v for k, v in benchlib.percentiles_ms(latencies).items()}}
+    return {"trials": len(latencies), **{f"defect_to_setpoint_{k}": v for k, v in benchlib.percentiles_ms(latencies).items()},
+            **{f"confirm_to_setpoint_{k}": v for k, v in benchlib.percentiles_ms(from_confirm).items()}}
 
 
 def _first_move(px4, since_s: float) -> float | None:
@@ -155,13 +166,15 @@ def main() -> None:
     print(benchlib.target_line("gaze put -> attention published p50", a["gaze_to_attention_p50_ms"], "ms", "<=", 2.0))
     print(benchlib.target_line("gaze put -> attention published p99", a["gaze_to_attention_p99_ms"], "ms", "<=", 2.0))
     b = defect_to_setpoint(args.trials)
-    print(f"  {b['trials']} defects flown to (after a first one with take-off)")
-    print(benchlib.target_line("defect published -> first setpoint p50", b["defect_to_setpoint_p50_ms"], "ms", "<=", 20.0))
-    print(benchlib.target_line("defect published -> first setpoint p99", b["defect_to_setpoint_p99_ms"], "ms", "<=", 20.0))
+    print(f"  {b['trials']} defects flown to (after a first one with take-off), each confirmed by the operator at once")
+    print(benchlib.target_line("operator's confirm -> first setpoint p50", b["confirm_to_setpoint_p50_ms"], "ms", "<=", 20.0))
+    print(benchlib.target_line("operator's confirm -> first setpoint p99", b["confirm_to_setpoint_p99_ms"], "ms", "<=", 20.0))
+    print(f"  defect published -> first setpoint (with the MR drone event and the confirm's round trip): "
+          f"p50 {b['defect_to_setpoint_p50_ms']:.1f} ms, p99 {b['defect_to_setpoint_p99_ms']:.1f} ms")
     benchlib.record(
         "latency_loopback",
         {**a, **b},
-        {"gaze_to_attention_p99_ms": "<= 2", "defect_to_setpoint_p99_ms": "<= 20"},
+        {"gaze_to_attention_p99_ms": "<= 2", "confirm_to_setpoint_p99_ms": "<= 20"},
         quick=args.quick,
     )
 

@@ -33,19 +33,59 @@ def inspection(scene: Any, participant: str = "P1", seed: int = 0, stop_when_fou
     return list(SimulatedInspector(scene, PRESETS[participant], seed=seed, stop_when_found=stop_when_found).samples("unity"))
 
 
+def demo_session() -> list[GazeSample]:
+    """The demo's inspection: the demo wall at the demo's distance (3.5 m), searched to the end
+    (not stopping when every defect is found), Unity wire frame."""
+    from sitl_fixtures.headset_sim import DEMO_WALL_DISTANCE_M
+    from sitl_fixtures.scenes import demo_scene
+
+    return inspection(demo_scene(DEMO_WALL_DISTANCE_M), stop_when_found=False)
+
+
 def trial_scene(k: int) -> Any:
-    """Scene ``k`` of a series: the Table III square on a wall 1 m ahead, moved to a new place
-    (x -3..3 m, up to 1 m up) so no two trials' defects merge as repeat looks."""
+    """Scene ``k`` of a series: the Table III square on a wall as far ahead as the demo's
+    (``DEMO_WALL_DISTANCE_M``, 3.5 m: the drone's 1.5 m standoff leaves the inspector their 2 m
+    keep-out), moved with the inspector to a new place (x -3..3 m, up to 1 m up) so no two
+    trials' defects merge as repeat looks."""
+    from sitl_fixtures.headset_sim import DEMO_WALL_DISTANCE_M
     from sitl_fixtures.scenes import placed, table3_shapes
 
     dx = -3.0 + 0.6 * (k % 11)
     dy = -0.5 * ((k // 11) % 3)
-    return placed(table3_shapes("small")[0], "wall", 1.0).transformed(0.0, (dx, dy, 0.0))
+    return placed(table3_shapes("small")[0], "wall", DEMO_WALL_DISTANCE_M).transformed(0.0, (dx, dy, 0.0))
+
+
+class Confirmer:
+    """The operator, as fast as can be: confirms each MR drone the bridge reports ``placed`` on
+    the headset's command key (the field's ``confirmation = "operator"`` gate), as a headset
+    app's button would. ``confirmed_at[defect_id]`` is the monotonic time of the put."""
+
+    def __init__(self, transport: Any, keys: Any, headset_id: str = HEADSET):
+        import json
+        import threading
+
+        self._json, self._lock = json, threading.Lock()
+        self.transport, self.command_key = transport, keys.headset(headset_id, "command")
+        self.confirmed_at: dict[int, float] = {}
+        transport.subscribe(keys.headset(headset_id, "mr_drone"), self._on_mr_drone)
+
+    def _on_mr_drone(self, sample: Any) -> None:
+        doc = self._json.loads(sample.payload.to_bytes())
+        did = doc.get("defect_id")
+        if doc.get("state") != "placed" or not isinstance(did, int):
+            return
+        with self._lock:
+            if did in self.confirmed_at:
+                return
+            self.confirmed_at[did] = time.monotonic()
+        command = {"v": 1, "id": f"bench-confirm-{did}", "command": "confirm", "defect_id": did}
+        self.transport.put(self.command_key, self._json.dumps(command).encode())
 
 
 def bridge_config(port: int, autopilot_url: str | None, journal: str, max_samples_per_s: float = 1e7) -> Any:
-    """A bridge config on ``tcp/127.0.0.1:port``: auto confirmation, no rate limit to speak of,
-    and, with an autopilot URL, one drone set up as the demo's (registration, envelope)."""
+    """A bridge config on ``tcp/127.0.0.1:port``: the demo's, so the field gates are on
+    (operator confirmation, the 2 m inspector keep-out), with no rate limit to speak of and,
+    with an autopilot URL, one drone set up as the demo's (registration, envelope)."""
     from bridge.config import RuntimeSettings
     from bridge.demo import demo_config
 
@@ -120,14 +160,14 @@ def write_config(path: str, port: int, autopilot_url: str | None, journal: str) 
     lines = [
         "[zenoh]", 'mode = "peer"', f'listen = ["tcp/127.0.0.1:{port}"]', "scouting_multicast = false", "",
         "[runtime]", "max_samples_per_s = 10000000.0", "burst_samples = 10000000", "queue_payloads = 4096", "max_headsets = 1000", "",
-        "[confirmation]", 'policy = "auto"', "",
+        "[confirmation]", 'policy = "operator"', "",  # the field gate (scale.py has no drone to confirm for)
     ]
     if autopilot_url:
         t = ", ".join(str(v) for v in demo_registration().translation_m)
         lines += [
             "[[drones]]", f'id = "{DRONE}"', 'adapter = "pymavlink"', f'url = "{autopilot_url}"', f'journal = "{journal}"', "",
             "[drones.registration]", f"yaw_deg = {DEMO_REGISTRATION_YAW_DEG}", f"translation_m = [{t}]", "",
-            "[drones.envelope]", f"min_height_m = {DEMO_MIN_HEIGHT_M}", "",
+            "[drones.envelope]", f"min_height_m = {DEMO_MIN_HEIGHT_M}", "",  # the inspector keep-out: its default, on
             "[drones.mission]", "resume_journal = false", "",
         ]
     with open(path, "w", encoding="utf-8") as f:

@@ -47,9 +47,7 @@ def moved(samples, dx_m: float):
 
 
 def run(kind: str, n_samples: int, quick: bool) -> None:
-    from sitl_fixtures.scenes import demo_scene
-
-    session = loopback.inspection(demo_scene(), stop_when_found=False)
+    session = loopback.demo_session()
     span_s = session[-1].t_s + 1.0
     pipeline = Pipeline(frame="unity")
     readings: list[tuple[int, int]] = []

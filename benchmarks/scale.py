@@ -47,9 +47,7 @@ TARGETS = {"cpu_share_of_one_core_pct": ("<=", 70.0), "gaze_to_attention_p50_ms"
 
 
 def demo_samples():
-    from sitl_fixtures.scenes import demo_scene
-
-    return loopback.inspection(demo_scene(), stop_when_found=False)
+    return loopback.demo_session()
 
 
 def one_session(env, n: int, seconds: float, samples, batch: int) -> tuple[int, dict, float, float]:

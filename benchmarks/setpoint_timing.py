@@ -6,9 +6,11 @@ Run: python benchmarks/setpoint_timing.py [--seconds 20] [--headsets 100] [--qui
 The bridge is ``gaze-inspect run`` in its own process with one drone (pymavlink adapter) on the
 fake PX4 here. A first inspection makes the drone take off, fly to the defect and take its
 photo; it then holds in OFFBOARD, its adapter streaming SET_POSITION_TARGET_LOCAL_NED at the
-nominal rate (``VehicleConfig.setpoint_rate_hz``). Then the headsets stream (their defects
-become targets too, so the drone keeps flying), and the fake's wire record gives the arrival
-time of every setpoint: the rate, and the jitter |interval - 1/rate|.
+nominal rate (``VehicleConfig.setpoint_rate_hz``). The field gates are on: the benchmark is the
+operator who confirms that first target (``loopback.Confirmer``), and the 2 m inspector keep-out
+holds (the inspector 3.5 m from the wall). Then the headsets stream (their defects wait for a
+confirmation nobody gives, so the drone keeps holding), and the fake's wire record gives the
+arrival time of every setpoint: the rate, and the jitter |interval - 1/rate|.
 """
 
 from __future__ import annotations
@@ -33,14 +35,13 @@ def main() -> None:
     args = ap.parse_args()
     if args.quick:
         args.seconds, args.headsets = 2.0, 10
-    from sitl_fixtures.scenes import demo_scene
-
     nominal_hz = VehicleConfig().setpoint_rate_hz
     print(benchlib.machine_line())
     with loopback.bridge_process(with_autopilot=True) as env:
         px4 = env["px4"]
         keys = Keys("gazeinspect")
         warmup = env["open"]()
+        loopback.Confirmer(env["open"](), keys, "hl2-warmup")  # the operator confirms the warm-up's target
         time.sleep(1.0)  # let the new session's declarations reach the bridge before putting
         offset_s = 0.0
         for k in range(5):  # a look that does not end in an estimate is tried again elsewhere
@@ -53,7 +54,7 @@ def main() -> None:
         else:
             raise SystemExit("the drone did not take its first photo after 5 inspections")
         time.sleep(1.0)
-        fleet = loopback.HeadsetFleet(env["open"](), keys, args.headsets, loopback.inspection(demo_scene(), stop_when_found=False))
+        fleet = loopback.HeadsetFleet(env["open"](), keys, args.headsets, loopback.demo_session())
         time.sleep(1.0)
         t_start = time.monotonic()
         fleet.stream(args.seconds)
