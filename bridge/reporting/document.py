@@ -47,7 +47,7 @@ CAPTIONS = {
                  "vertical lines: the estimates D0, D1, ...",
     "defect": "How the estimate came about (the paper's Fig. 7). (a) The convex hull area of the collected fixations "
               "after each one, and Eq. 3: the collection stops when the mean of the previous five reaches the band "
-              "within 1 % below the current area. (b) The fixations in the defect plane with their hull, principal "
+              "just below the current area (within convergence_fraction of it, 1 % by default). (b) The fixations in the defect plane with their hull, principal "
               "axes w and h, the frame W x H as SPEC 8 defines it, and the rectangle along the camera's image axes "
               "that holds the whole hull. (c), (d) From above and from the side, in the headset frame: the surface, "
               "the planned camera, its view rays and its footprint on the surface, and the inspector with the "

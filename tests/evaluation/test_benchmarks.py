@@ -34,7 +34,7 @@ def _check_record(lines: list[dict], name: str) -> dict:
 
 
 def test_memory_quick(tmp_path):
-    out, lines = _run("memory_rss.py", tmp_path, "--quick")
+    out, lines = _run("memory_rss.py", tmp_path, "--quick", timeout_s=300.0)  # two sessions, each in its own process
     assert [r["benchmark"] for r in lines] == ["memory_rss", "memory_rss"] and all(r["quick"] for r in lines)
     by_kind = {r["figures"]["session"]: r["figures"] for r in lines}
     repeat, distinct = by_kind["repeat"], by_kind["distinct"]
@@ -49,7 +49,7 @@ def test_memory_quick(tmp_path):
 
 def test_idt_vs_pymovements_quick(tmp_path):
     pytest.importorskip("pymovements")
-    out, lines = _run("idt_vs_pymovements.py", tmp_path, "--quick")  # exits 1 below its agreement bound
+    out, lines = _run("idt_vs_pymovements.py", tmp_path, "--quick", timeout_s=300.0)  # exits 1 below its agreement bound
     f = _check_record(lines, "idt_vs_pymovements")
     bound = float(lines[0]["targets"]["onsets_matched_of_ours_pct"].removeprefix(">="))
     assert bound >= 90.0 and "x range + y range" in out and "sphere" in out
