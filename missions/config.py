@@ -15,6 +15,9 @@ from typing import Any, Literal
 from pipeline.config import dataclass_from_table
 
 
+GEOFENCE_ACTIONS = {"warning": 1, "hold": 2, "return": 3, "land": 5}  # PX4's GF_ACTION values
+
+
 @dataclass(frozen=True, slots=True)
 class EnvelopeConfig:
     """The safety envelope (``[envelope]``): where setpoints may go and how fast they move.
@@ -38,6 +41,13 @@ class EnvelopeConfig:
     # The radius includes the vehicle's size and its hover wander (docs/missions.md).
     inspector_keepout_m: float = 2.0
     inspector_keepout_above_eyes_m: float = 1.0
+    # The autopilot enforces the fence too, so it holds even when the bridge is gone: before the
+    # first flight the mission uploads it as PX4's geofence (an inclusion polygon, this much
+    # larger than the box or polygon so hover wander at its edge is no breach) with
+    # GF_MAX_VER_DIST = max_height_m + the margin and GF_ACTION = geofence_action.
+    autopilot_geofence: bool = True
+    autopilot_fence_margin_m: float = 2.0
+    geofence_action: Literal["warning", "hold", "return", "land"] = "hold"
 
     def __post_init__(self) -> None:
         has_box = self.box_north_m is not None or self.box_east_m is not None
@@ -58,6 +68,10 @@ class EnvelopeConfig:
                              "inspector_keepout_above_eyes_m must be >= 0")
         if not self.max_speed_m_s > 0:
             raise ValueError("[envelope]: max_speed_m_s must be > 0")
+        if not 0 <= self.autopilot_fence_margin_m < 1000:
+            raise ValueError("[envelope]: autopilot_fence_margin_m must be in [0, 1000) m")
+        if self.geofence_action not in GEOFENCE_ACTIONS:
+            raise ValueError(f"[envelope]: geofence_action must be one of {', '.join(GEOFENCE_ACTIONS)}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvelopeConfig:
@@ -107,6 +121,11 @@ class MissionConfig:
     gimbal_pitch_min_deg: float = -90.0
     gimbal_pitch_max_deg: float = 90.0
     camera_offset_m: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))  # camera from vehicle centre, body FRD
+    # PX4's return to launch climbs to RTL_RETURN_ALT (60 m by default: above most envelopes),
+    # flies home and descends. Set, the mission writes this to RTL_RETURN_ALT and
+    # RTL_DESCEND_ALT before the first flight and reads it back; either way it refuses to fly
+    # when PX4's RTL from the take-off or any target would leave the envelope.
+    rtl_return_alt_m: float | None = None
 
     def __post_init__(self) -> None:
         positive = ("tick_hz", "pos_tol_m", "yaw_tol_deg", "gimbal_tol_deg", "capture_timeout_s", "transit_altitude_m")
@@ -121,6 +140,8 @@ class MissionConfig:
             raise ValueError("[mission]: dwell_s must be > 0")
         if self.gimbal_pitch_min_deg >= self.gimbal_pitch_max_deg:
             raise ValueError("[mission]: gimbal_pitch_min_deg must be < gimbal_pitch_max_deg")
+        if self.rtl_return_alt_m is not None and not (math.isfinite(self.rtl_return_alt_m) and self.rtl_return_alt_m > 0):
+            raise ValueError("[mission]: rtl_return_alt_m must be > 0")
         if len(self.camera_offset_m) != 3 or not all(math.isfinite(v) for v in self.camera_offset_m):
             raise ValueError("[mission]: camera_offset_m must be [forward_m, right_m, down_m]")
 

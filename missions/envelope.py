@@ -143,6 +143,30 @@ class SafetyEnvelope:
         """The local down of ``height_m`` above home."""
         return self.home_down_m - height_m
 
+    def autopilot_fence_ne_m(self) -> list[tuple[float, float]]:
+        """The inclusion polygon given to the autopilot: the box or polygon grown outward by
+        ``autopilot_fence_margin_m`` (each vertex moved along its corner's bisector so both
+        edges move out by the margin; a box stays a box)."""
+        cfg, margin = self.config, self.config.autopilot_fence_margin_m
+        if cfg.polygon_ne_m is None:
+            (n_lo, n_hi), (e_lo, e_hi) = cfg.box_north_m, cfg.box_east_m  # type: ignore[misc]
+            return [(n_lo - margin, e_lo - margin), (n_hi + margin, e_lo - margin),
+                    (n_hi + margin, e_hi + margin), (n_lo - margin, e_hi + margin)]
+        poly = [tuple(map(float, v)) for v in cfg.polygon_ne_m]
+        area2 = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(poly, poly[1:] + poly[:1]))
+        sign = 1.0 if area2 > 0 else -1.0  # outward normal of edge (a, b) is sign * (db, -da)
+        out = []
+        for i, v in enumerate(poly):
+            normals = []
+            for a, b in ((poly[i - 1], v), (v, poly[(i + 1) % len(poly)])):
+                dn, de = b[0] - a[0], b[1] - a[1]
+                length = math.hypot(dn, de) or 1.0
+                normals.append((sign * de / length, -sign * dn / length))
+            (n1n, n1e), (n2n, n2e) = normals
+            k = margin / max(1.0 + n1n * n2n + n1e * n2e, 1e-6)
+            out.append((v[0] + k * (n1n + n2n), v[1] + k * (n1e + n2e)))
+        return out
+
     def outside_reason(self, position_ned_m: Sequence[float]) -> str | None:
         """Why ``position_ned_m`` is outside the geofence or height band; None when inside."""
         cfg = self.config

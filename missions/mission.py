@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from missions.config import MissionConfig
+from missions.config import GEOFENCE_ACTIONS, MissionConfig
 from missions.envelope import SafetyEnvelope
 from missions.events import MissionEvent, TargetDecision, json_ready
 from missions.journal import Journal
@@ -172,6 +172,7 @@ class Mission:
         self._replan_after_s = -math.inf
         self._home_ned_m: Ned | None = None  # PX4's HOME_POSITION
         self._rtl_return_alt_m: float | None = None  # PX4's RTL_RETURN_ALT as read back (None: not yet)
+        self._autopilot_ready_boot: int | None = None  # the boot whose RTL and geofence were set and checked
 
     # ------------------------------------------------------------------ public API
 
@@ -560,7 +561,7 @@ class Mission:
             if waiting and self._reason != reason:
                 self._set_state(PREFLIGHT, reason)
             return
-        problems = self._preflight_problems(vs)
+        problems = self._preflight_problems(vs) or self._autopilot_problems(vs)
         if problems:
             self._reason = "; ".join(problems)
             self._warn(f"pre-flight: {self._reason}")
@@ -584,6 +585,47 @@ class Mission:
         reason = self.envelope.outside_reason(column)
         if vs.position_valid and reason:
             problems.append(f"take-off column: {reason}")
+        return problems
+
+    def _autopilot_problems(self, vs: VehicleState) -> list[str]:
+        """Once per autopilot boot, before the first flight: write what the config says of PX4's
+        return to launch and geofence over the parameter and fence protocols, read it back, and
+        refuse to fly when PX4's RTL from here would leave the envelope (targets are checked
+        against it as they come)."""
+        if self._autopilot_ready_boot == vs.boot_count or vs.home_ned_m is None:
+            return []
+        cfg, env = self.config, self.envelope.config
+        problems: list[str] = []
+
+        def set_param(name: str, value: float) -> None:
+            result = self._read(f"set {name}", self.vehicle.set_param(name, value))
+            if not result.accepted:
+                problems.append(f"{name} = {value:g} was not taken: {result.result} {result.detail}".strip())
+
+        if cfg.rtl_return_alt_m is not None:
+            set_param("RTL_RETURN_ALT", cfg.rtl_return_alt_m)
+            set_param("RTL_DESCEND_ALT", cfg.rtl_return_alt_m)
+        if env.autopilot_geofence:
+            result = self._read("geofence", self.vehicle.upload_geofence(self.envelope.autopilot_fence_ne_m()))
+            if not result.accepted:
+                problems.append(f"geofence upload refused: {result.result} {result.detail}".strip())
+            set_param("GF_MAX_VER_DIST", env.max_height_m + env.autopilot_fence_margin_m)
+            set_param("GF_ACTION", GEOFENCE_ACTIONS[env.geofence_action])
+        rtl_alt, rtl_type = self.vehicle.get_param("RTL_RETURN_ALT"), self.vehicle.get_param("RTL_TYPE")
+        if rtl_alt is None or rtl_type is None:
+            problems.append("cannot read RTL_RETURN_ALT and RTL_TYPE: PX4's return to launch cannot be checked")
+        elif rtl_type != 0:
+            problems.append(f"RTL_TYPE = {rtl_type:g}: only a straight return home (0) can be checked against the envelope")
+        else:
+            reason, _ = self.envelope.rtl_reason(vs.position_ned_m, vs.home_ned_m, rtl_alt, [])
+            if reason:
+                problems.append(f"{reason} (set [mission] rtl_return_alt_m)")
+            else:
+                self._rtl_return_alt_m = rtl_alt
+        if not problems:
+            self._autopilot_ready_boot = vs.boot_count
+            fence = f"; geofence {env.geofence_action} on leaving the envelope + {env.autopilot_fence_margin_m:g} m" if env.autopilot_geofence else ""
+            self._set_state(self._state, f"autopilot set up: RTL_RETURN_ALT {rtl_alt:g} m above home{fence}")
         return problems
 
     def _tick_arming(self, now: float, vs: VehicleState, dt: float) -> None:
@@ -902,7 +944,20 @@ class Mission:
         )
 
     def _return_to_launch(self, now: float, reason: str) -> None:
+        """PX4's RTL, only when its path from here stays in the envelope and clear of every
+        inspector; otherwise hold where we are and say why (the operator lands by hand)."""
         self._rtl_tried_s = now
+        vs = self._last_vs
+        if self._rtl_return_alt_m is not None and self._home_ned_m is not None and vs is not None:
+            with self._lock:
+                eyes = list(self._inspectors.values())
+            unsafe, _ = self.envelope.rtl_reason(vs.position_ned_m, self._home_ned_m, self._rtl_return_alt_m, eyes)
+            if unsafe:
+                self._warn(f"{reason}: RTL refused, {unsafe}; holding position", once=False)
+                if self._state in _OFFBOARD_STATES and self._state != HOLDING:
+                    self._requeue_active()
+                    self._set_state(HOLDING, f"{reason}: RTL would be unsafe; holding")
+                return
         result = self._read("rtl", self.vehicle.return_to_launch())
         if not result.accepted:
             self._warn(f"RTL refused: {result.result} {result.detail}".strip(), once=False)

@@ -47,6 +47,10 @@ class ScriptedVehicle:
     takeoff_alt: float = 0.0
     images: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
+    # PX4 v1.16's defaults of what the mission reads and writes; None = not answered
+    params: dict = field(default_factory=lambda: {"RTL_RETURN_ALT": 60.0, "RTL_DESCEND_ALT": 30.0, "RTL_TYPE": 0.0,
+                                                  "GF_ACTION": 2.0, "GF_MAX_VER_DIST": 0.0})
+    geofence: list | None = None
 
     def _call(self, name: str, *args) -> None:
         self.calls.append((self.clock(), name, args, self.mode))
@@ -159,6 +163,22 @@ class ScriptedVehicle:
         self.images += 1
         return CaptureResult(True, "CAPTURED", image_index=self.images, file_url=f"file:///img{self.images}.jpg",
                              position_ned_m=self.position)
+
+    def get_param(self, name: str) -> float | None:
+        self._call("get_param", name)
+        return self.params.get(name)
+
+    def set_param(self, name: str, value: float) -> CommandResult:
+        self._call("set_param", name, value)
+        if name not in self.params:
+            return CommandResult("param", False, "TIMEOUT", f"{name} not answered")
+        self.params[name] = float(value)
+        return CommandResult("param", True, "ACCEPTED")
+
+    def upload_geofence(self, polygon_ne_m) -> CommandResult:
+        self._call("upload_geofence", tuple(map(tuple, polygon_ne_m)))
+        self.geofence = [tuple(v) for v in polygon_ne_m]
+        return CommandResult("geofence", True, "ACCEPTED")
 
     def close(self) -> None:
         self._call("close")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from missions.config import EnvelopeConfig
@@ -184,3 +185,17 @@ def test_standoff_equal_to_the_minimum_passes_despite_rounding():
     at = 8.0 - 1.4999999999999998
     assert env.standoff_reason(wall_target(position=(at, 0.0, -3.0))) is None
     assert "below the minimum" in env.standoff_reason(wall_target(position=(8.0 - 1.4999, 0.0, -3.0)))
+
+
+def test_the_autopilot_fence_is_the_envelope_grown_by_the_margin():
+    box = SafetyEnvelope(EnvelopeConfig(box_north_m=(-10, 10), box_east_m=(-5, 5), autopilot_fence_margin_m=2.0))
+    assert box.autopilot_fence_ne_m() == [(-12, -7), (12, -7), (12, 7), (-12, 7)]
+    # The L-shaped polygon (counter-clockwise in north/east) grown by 1 m: every edge 1 m out.
+    grown = SafetyEnvelope(EnvelopeConfig.from_dict(
+        {"polygon_ne_m": [[0, 0], [10, 0], [10, 5], [5, 5], [5, 10], [0, 10]], "autopilot_fence_margin_m": 1.0}
+    )).autopilot_fence_ne_m()
+    assert np.allclose(grown, [(-1, -1), (11, -1), (11, 6), (6, 6), (6, 11), (-1, 11)])
+    clockwise = SafetyEnvelope(EnvelopeConfig.from_dict(
+        {"polygon_ne_m": [[0, 0], [0, 10], [10, 10], [10, 0]], "autopilot_fence_margin_m": 1.0}
+    )).autopilot_fence_ne_m()
+    assert np.allclose(clockwise, [(-1, -1), (-1, 11), (11, 11), (11, -1)])

@@ -43,7 +43,7 @@ class Rig:
         self.vehicle = ScriptedVehicle(self.clock)
         self.events: list[MissionEvent] = []
         self.journal = Journal(str(tmp_path / "journal.sqlite3"))
-        cfg = dict(transit_altitude_m=4.0, approach_distance_m=1.5, offboard_warmup_s=1.0, dwell_s=0.5)
+        cfg = dict(transit_altitude_m=4.0, approach_distance_m=1.5, offboard_warmup_s=1.0, dwell_s=0.5, rtl_return_alt_m=4.0)
         cfg.update(config)
         self.envelope = SafetyEnvelope(ENVELOPE)
         self.mission = Mission(self.vehicle, MissionConfig(**cfg), Registration(), self.envelope, self.journal,
@@ -74,7 +74,8 @@ def test_three_targets_fly_in_order_and_are_captured(tmp_path):
     assert status["counts"]["done"] == 3 and status["state"] == "HOLDING"
     assert rig.journal.done_target_ids() == {"hl2/d0", "hl2/d1", "hl2/d2"}
     states = rig.states()
-    assert states[:6] == ["CONNECTING", "PREFLIGHT", "ARMING", "TAKEOFF", "HOLDING", "TRANSIT"]
+    changes = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
+    assert changes[:6] == ["CONNECTING", "PREFLIGHT", "ARMING", "TAKEOFF", "HOLDING", "TRANSIT"]
     assert states.count("CAPTURE") == 3 and states.count("SETTLE") == 3 and states.count("APPROACH") == 3
     captures = [e for e in rig.events if e.kind == "capture"]
     assert [c.data["target_id"] for c in captures] == ["hl2/d0", "hl2/d1", "hl2/d2"]
@@ -532,3 +533,53 @@ def test_an_inspector_on_the_approach_gets_a_straight_descent_instead(tmp_path):
     rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
     assert rig.mission.status()["counts"]["done"] == 1
     assert _setpoints_clear_of(rig, (2.5, 0.0, -2.5))
+
+
+def test_px4s_default_rtl_altitude_above_the_envelope_keeps_the_drone_on_the_ground(tmp_path):
+    """PX4 returns at RTL_RETURN_ALT = 60 m by default, above this envelope's 8 m: without
+    [mission] rtl_return_alt_m the mission does not arm, and says what to set."""
+    rig = Rig(tmp_path, rtl_return_alt_m=None)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(2)
+    assert rig.mission.state == "PREFLIGHT" and "arm" not in rig.vehicle.names()
+    assert "RTL_RETURN_ALT 60.0 m" in rig.warnings() and "set [mission] rtl_return_alt_m" in rig.warnings()
+
+
+def test_rtl_and_geofence_are_written_and_read_back_before_the_first_flight(tmp_path):
+    rig = Rig(tmp_path)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    v = rig.vehicle
+    assert v.params["RTL_RETURN_ALT"] == 4.0 and v.params["RTL_DESCEND_ALT"] == 4.0
+    assert v.params["GF_MAX_VER_DIST"] == ENVELOPE.max_height_m + ENVELOPE.autopilot_fence_margin_m
+    assert v.params["GF_ACTION"] == 2.0  # Hold
+    assert v.geofence == [(-12.0, -12.0), (14.0, -12.0), (14.0, 12.0), (-12.0, 12.0)]  # the box + 2 m
+    names = v.names()
+    assert names.index("upload_geofence") < names.index("arm") and names.index("get_param") < names.index("arm")
+    assert rig.mission.status()["counts"]["done"] == 1
+
+
+def test_an_rtl_other_than_straight_home_is_refused(tmp_path):
+    rig = Rig(tmp_path)
+    rig.vehicle.params["RTL_TYPE"] = 1.0
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(2)
+    assert "arm" not in rig.vehicle.names() and "RTL_TYPE = 1" in rig.warnings()
+
+
+def test_an_operator_return_whose_path_passes_an_inspector_holds_instead(tmp_path):
+    rig = Rig(tmp_path)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    rig.mission.update_inspector("hl2", (0.0, -1.6, 0.5))  # standing 0.5 m from home: the descent passes them
+    rig.mission.command("return")
+    rig.run(1)
+    assert "rtl" not in rig.vehicle.names() and "RTL refused" in rig.warnings() and rig.mission.state == "HOLDING"
+    rig.mission.update_inspector("hl2", (0.0, -1.6, 6.0))
+    rig.mission.command("return")
+    rig.run(1)
+    assert "rtl" in rig.vehicle.names() and rig.mission.state == "RETURNING"
