@@ -10,6 +10,7 @@ telemetry record both adapters keep (``AdapterTelemetry``) with what they derive
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -227,6 +228,52 @@ def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, ref: GeoRefere
     return (ref.ned_m[0] + north, ref.ned_m[1] + east, ref.ned_m[2] + down)
 
 
+def ned_to_geodetic(ned: Ned, ref: GeoReference) -> tuple[float, float, float]:
+    """(lat_deg, lon_deg, alt_m AMSL) of a local NED point, flat-earth about ``ref``: the inverse
+    of ``geodetic_to_ned`` (a fence vertex from the envelope's corners)."""
+    north, east, down = (ned[i] - ref.ned_m[i] for i in range(3))
+    lat = ref.lat_deg + math.degrees(north / _EARTH_RADIUS_M)
+    lon = ref.lon_deg + math.degrees(east / (_EARTH_RADIUS_M * math.cos(math.radians(ref.lat_deg))))
+    return lat, lon, ref.alt_m - down
+
+
+# ----------------------------------------------------------------------------- parameters
+
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
+MAV_MISSION_TYPE_FENCE = 1
+
+
+def param_from_wire(value: float, param_type: int) -> float:
+    """A PARAM_VALUE's value: PX4 sends INT32 parameters bytewise in the float field
+    (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), so their bytes are read as an int32."""
+    if param_type == MAV_PARAM_TYPE_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", value))[0])
+    return value
+
+
+def param_to_wire(value: float, param_type: int) -> float:
+    """The PARAM_SET float field for ``value`` of ``param_type`` (INT32 bytewise, as PX4 reads it);
+    ValueError for an INT32 value that is not a whole number in range."""
+    if param_type == MAV_PARAM_TYPE_INT32:
+        if not (math.isfinite(value) and value == int(value) and -(2**31) <= value < 2**31):
+            raise ValueError(f"{value!r} is not an int32")
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return value
+
+
+def float32(value: float) -> float:
+    """``value`` rounded to float32, as a REAL32 parameter holds it."""
+    return struct.unpack("<f", struct.pack("<f", value))[0]
+
+
+def fence_reference(tm: AdapterTelemetry) -> GeoReference | None:
+    """The reference a local fence vertex is converted through: the EKF origin
+    (GPS_GLOBAL_ORIGIN), else home with its local coordinates; None when neither was heard."""
+    return tm.origin_ref or tm.home_ref
+
+
 class BootTracker:
     """Counts autopilot restarts from ``time_boot_ms`` going back (or a heartbeat gap then a restart).
 
@@ -310,6 +357,7 @@ def vehicle_state(tm: AdapterTelemetry, now_s: float, link_timeout_s: float, boo
         gimbal_pitch_deg=tm.gimbal_pitch_deg,
         gimbal_yaw_deg=tm.gimbal_yaw_deg,
         boot_count=boot_count,
+        home_ned_m=None if tm.home_ref is None else tm.home_ref.ned_m,
     )
 
 

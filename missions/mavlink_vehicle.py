@@ -32,6 +32,13 @@ from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before this 
 
 from missions.adapters import (  # noqa: E402
     IMAGE_RECOVERY_WAIT_S,
+    MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    MAV_MISSION_TYPE_FENCE,
+    fence_reference,
+    float32,
+    ned_to_geodetic,
+    param_from_wire,
+    param_to_wire,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MAVLINK_MSG_ID_CAMERA_CAPTURE_STATUS,
@@ -55,6 +62,8 @@ from missions.adapters import (  # noqa: E402
     wait_flight_mode,
     wrap_deg,
 )
+from collections.abc import Sequence  # noqa: E402
+
 from missions.vehicle import CaptureResult, CommandResult, Ned, VehicleConfig, VehicleState  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -79,6 +88,101 @@ POSITION_YAW_TYPE_MASK = (
 _SIGNING_EPOCH_S = 1420070400  # MAVLink signing timestamps count 10 us units since 2015-01-01
 _NAN = float("nan")
 _BOOT_TIME_MESSAGES = frozenset({"SYSTEM_TIME", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"})
+
+
+class PortTaken(OSError):
+    """The UDP port to listen on is already bound by another socket (process)."""
+
+
+def check_udp_port_free(host: str, port: int) -> None:
+    """Raise PortTaken when ``host:port`` is already bound. pymavlink binds its udpin socket with
+    SO_REUSEADDR, so on Linux a second process binding the same port succeeds silently and takes
+    the autopilot's datagrams from the first; a probe bind without the option fails instead."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host, port))
+    except OSError as exc:
+        raise PortTaken(exc.errno, f"UDP {host}:{port} is already in use by another process (is another bridge, "
+                        f"a ground station or gaze-inspect fake-autopilot bound to it?)") from exc
+    finally:
+        probe.close()
+
+
+class AutopilotUdp(mavutil.mavudp):
+    """pymavlink's listening UDP link, sending only to the autopilot (SPEC: issue 13 item 4).
+
+    pymavlink's own udpin adds every source address to the set it sends to, before any signature
+    check, so one datagram from anyone subscribes them to our stream, and the set grows without
+    bound. Here a datagram's messages carry its source address (``source``); nothing is sent until
+    the adapter pins ``peer`` (the first source of a valid autopilot HEARTBEAT, signed when
+    signing is on, or a configured address), then everything goes to ``peer`` alone and frames
+    from any other address are dropped and counted. The adapter may re-pin after the autopilot
+    has been silent (``unpin``). The port is refused when another socket holds it.
+    """
+
+    def __init__(self, host: str, port: int, source_system: int, source_component: int, peer: tuple[str, int] | None = None) -> None:
+        check_udp_port_free(host, port)
+        super().__init__(f"{host}:{port}", input=True, source_system=source_system, source_component=source_component)
+        # no later socket may share the port either (pymavlink set SO_REUSEADDR before binding)
+        self.port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
+        self.peer = peer
+        self.fixed_peer = peer is not None
+        self.source: tuple[str, int] | None = None
+        self.foreign_datagrams = 0
+        self._datagram_source: tuple[str, int] | None = None
+        self._pending: collections.deque = collections.deque()
+
+    def recv(self, n=None):
+        try:
+            data, addr = self.port.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
+        except OSError:
+            return ""
+        if self.peer is not None and addr != self.peer:
+            self.foreign_datagrams += 1
+            return ""
+        self._datagram_source = addr
+        return data
+
+    def recv_msg(self):
+        """One message; a datagram is parsed whole, so each message knows where it came from."""
+        if not self._pending:
+            self.pre_message()
+            data = self.recv()
+            if data:
+                self._pending.extend((m, self._datagram_source) for m in self.mav.parse_buffer(data) or [])
+            if not self._pending:
+                return None
+        msg, self.source = self._pending.popleft()
+        self.post_message(msg)
+        return msg
+
+    def write(self, buf):
+        if self.peer is None:
+            return
+        try:
+            self.port.sendto(buf, self.peer)
+        except OSError:
+            pass
+
+    def pin(self) -> None:
+        """Send to (and only hear) the source of the message just received."""
+        if self.peer is None and self.source is not None:
+            self.peer = self.source
+            log.info("autopilot address %s:%d pinned: sending only there", *self.peer)
+
+    def unpin(self) -> None:
+        """Forget a learnt (not configured) autopilot address, so the next valid heartbeat pins again."""
+        if not self.fixed_peer:
+            self.peer = None
+
+
+def _autopilot_address(config: VehicleConfig) -> tuple[str, int] | None:
+    """``extra["autopilot_address"] = "HOST:PORT"``: the one address to send to on a udpin link."""
+    value = config.extra.get("autopilot_address")
+    if not value:
+        return None
+    host, _, port = str(value).rpartition(":")
+    return host, int(port)
 
 
 class SignatureGuard:
@@ -181,6 +285,9 @@ class MavlinkVehicle:
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._t0 = time.monotonic()
+        self.open_error = ""  # why the link could not be opened (e.g. the UDP port is taken)
+        self._params: dict[str, tuple[float, float, int]] = {}  # name -> (arrived_s, value, MAV_PARAM_TYPE), autopilot's only
+        self._mission_replies: collections.deque = collections.deque(maxlen=16)  # (arrived_s, msg) of the fence transfer
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -200,13 +307,21 @@ class MavlinkVehicle:
         cfg = self.config
         endpoint = pymavlink_endpoint(cfg.url)
         try:
-            conn = mavutil.mavlink_connection(
-                endpoint.device,
-                baud=endpoint.baud,
-                source_system=cfg.system_id,
-                source_component=cfg.component_id,
-                autoreconnect=True,
-            )
+            if endpoint.device.startswith("udpin:"):
+                host, _, port = endpoint.device[len("udpin:"):].rpartition(":")
+                conn = AutopilotUdp(host, int(port), cfg.system_id, cfg.component_id, _autopilot_address(cfg))
+            else:
+                conn = mavutil.mavlink_connection(
+                    endpoint.device,
+                    baud=endpoint.baud,
+                    source_system=cfg.system_id,
+                    source_component=cfg.component_id,
+                    autoreconnect=True,
+                )
+        except PortTaken as exc:
+            log.error("cannot open MAVLink connection %s: %s", cfg.url, exc.strerror)
+            self.open_error = exc.strerror
+            return False
         except (OSError, ValueError) as exc:
             log.error("cannot open MAVLink connection %s (%s): %s", cfg.url, endpoint.device, exc)
             return False
@@ -426,6 +541,131 @@ class MavlinkVehicle:
             detail="" if success else "camera reported capture_result != 1",
         )
 
+    # ------------------------------------------------------------------ parameters and geofence
+
+    def get_param(self, name: str) -> float | None:
+        """PARAM_REQUEST_READ by name, retried; the PARAM_VALUE's value (INT32 decoded bytewise)."""
+        entry = self._read_param(name)
+        return None if entry is None else entry[1]
+
+    def _read_param(self, name: str) -> tuple[float, float, int] | None:
+        cfg = self.config
+        for _ in range(1 + cfg.command_retries):
+            asked_s = time.monotonic()
+            self._send_job(lambda: self._conn.mav.param_request_read_send(cfg.target_system, cfg.target_component, name.encode(), -1))
+            entry = self._wait_param(name, asked_s)
+            if entry is not None:
+                return entry
+        log.warning("parameter %s: no PARAM_VALUE after %d tries", name, 1 + cfg.command_retries)
+        return None
+
+    def _wait_param(self, name: str, since_s: float) -> tuple[float, float, int] | None:
+        def fresh() -> tuple[float, float, int] | None:
+            entry = self._params.get(name)
+            return entry if entry is not None and entry[0] >= since_s else None
+
+        with self._changed:
+            return self._changed.wait_for(fresh, self.config.command_timeout_s)
+
+    def set_param(self, name: str, value: float) -> CommandResult:
+        """PARAM_SET in the parameter's own type (learnt from a read first), then the PARAM_VALUE
+        that answers it (or a read, when that is lost) must hold ``value``."""
+        if not self.state().connected:
+            return CommandResult("param", False, "NO_LINK", f"setting {name}: no autopilot heartbeat")
+        with self._lock:
+            known = self._params.get(name)
+        if known is None:
+            known = self._read_param(name)
+            if known is None:
+                return CommandResult("param", False, "TIMEOUT", f"{name}: the autopilot does not answer for it")
+        ptype = known[2]
+        try:
+            wire = param_to_wire(float(value), ptype)
+        except ValueError as exc:
+            return CommandResult("param", False, "DENIED", f"{name} is an integer parameter: {exc}")
+        cfg = self.config
+        want = float(value) if ptype == mavlink.MAV_PARAM_TYPE_INT32 else float32(float(value))
+        for _ in range(1 + cfg.command_retries):
+            asked_s = time.monotonic()
+            self._send_job(lambda: self._conn.mav.param_set_send(cfg.target_system, cfg.target_component, name.encode(), wire, ptype))
+            entry = self._wait_param(name, asked_s)
+            if entry is not None:
+                if entry[1] == want:
+                    return CommandResult("param", True, "ACCEPTED", f"{name} = {entry[1]:g}")
+                return CommandResult("param", False, "DENIED", f"{name}: the autopilot kept {entry[1]:g}, not {want:g}")
+        return CommandResult("param", False, "TIMEOUT", f"{name}: no PARAM_VALUE after {1 + cfg.command_retries} PARAM_SET")
+
+    def upload_geofence(self, polygon_ne_m: Sequence[tuple[float, float]]) -> CommandResult:
+        """The mission protocol for MAV_MISSION_TYPE_FENCE: MISSION_COUNT, then one
+        MISSION_ITEM_INT (NAV_FENCE_POLYGON_VERTEX_INCLUSION, lat/lon through the EKF origin) per
+        MISSION_REQUEST(_INT), until MISSION_ACK. A silent autopilot gets the last message again."""
+        vertices = [(float(n), float(e)) for n, e in polygon_ne_m]
+        if len(vertices) < 3:
+            return CommandResult("geofence", False, "DENIED", "a fence polygon needs at least 3 vertices")
+        if not self.state().connected:
+            return CommandResult("geofence", False, "NO_LINK", "no autopilot heartbeat")
+        ref = self._fence_ref()
+        if ref is None:
+            return CommandResult("geofence", False, "FAILED", "EKF origin unknown: no GPS_GLOBAL_ORIGIN or HOME_POSITION heard")
+        cfg = self.config
+        items = []
+        for seq, (north, east) in enumerate(vertices):
+            lat, lon, _ = ned_to_geodetic((north, east, 0.0), ref)
+            items.append((seq, int(round(lat * 1e7)), int(round(lon * 1e7))))
+
+        def send_count() -> None:
+            self._conn.mav.mission_count_send(cfg.target_system, cfg.target_component, len(items), MAV_MISSION_TYPE_FENCE)
+
+        def send_item(seq: int) -> Callable[[], None]:
+            _, lat, lon = items[seq]
+            return lambda: self._conn.mav.mission_item_int_send(
+                cfg.target_system, cfg.target_component, seq, mavlink.MAV_FRAME_GLOBAL, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                0, 1, len(items), 0, 0, 0, lat, lon, 0.0, MAV_MISSION_TYPE_FENCE)
+
+        with self._command_lock:  # one transfer at a time, and not while a command waits
+            last = send_count
+            since_s = time.monotonic()
+            silent = 0
+            while silent <= cfg.command_retries:
+                self._send_job(last)
+                reply = self._wait_mission_reply(since_s)
+                if reply is None:
+                    silent += 1
+                    continue
+                since_s, msg = reply[0] + 1e-9, reply[1]
+                silent = 0
+                if msg.get_type() == "MISSION_ACK":
+                    result = mavlink.enums["MAV_MISSION_RESULT"][msg.type].name if msg.type in mavlink.enums["MAV_MISSION_RESULT"] else str(msg.type)
+                    accepted = msg.type == mavlink.MAV_MISSION_ACCEPTED
+                    return CommandResult("geofence", accepted, "ACCEPTED" if accepted else "DENIED",
+                                         f"{len(items)} vertices" if accepted else result)
+                if msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and 0 <= msg.seq < len(items):
+                    last = send_item(msg.seq)
+        return CommandResult("geofence", False, "TIMEOUT", f"fence upload: no answer after {1 + cfg.command_retries} tries")
+
+    def _fence_ref(self):
+        with self._lock:
+            ref = fence_reference(self._tm)
+        if ref is None:
+            self._command("request origin", mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, tries=1)
+            with self._changed:
+                self._changed.wait_for(lambda: fence_reference(self._tm) is not None, self.config.command_timeout_s)
+                ref = fence_reference(self._tm)
+        return ref
+
+    def _wait_mission_reply(self, since_s: float):
+        def reply():
+            return next(((t, m) for t, m in self._mission_replies
+                         if t >= since_s and getattr(m, "mission_type", 0) == MAV_MISSION_TYPE_FENCE), None)
+
+        with self._changed:
+            return self._changed.wait_for(reply, self.config.command_timeout_s)
+
+    def _send_job(self, send: Callable[[], None]) -> None:
+        """Run a send on the I/O thread (the one that owns the connection)."""
+        self._jobs.put(send)
+        self._wake()
+
     # ------------------------------------------------------------------ command plumbing
 
     def _set_mode(self, name: str, main_mode: int, sub_mode: int) -> CommandResult:
@@ -551,6 +791,11 @@ class MavlinkVehicle:
         return min(due, default=now_s + 0.05)
 
     def _tick(self, now_s: float) -> None:
+        if isinstance(self._conn, AutopilotUdp) and self._conn.peer is not None:
+            with self._lock:
+                heard_s = self._tm.heartbeat_s
+            if heard_s is not None and now_s - heard_s > 2 * self.config.link_timeout_s:
+                self._conn.unpin()  # the autopilot went away: the next valid heartbeat pins its address
         if self._conn.mav.signing.sign_outgoing:
             # keep our signing timestamp on the clock (pymavlink only adds 1 per frame)
             clock = int((time.time() - _SIGNING_EPOCH_S) * 100_000)
@@ -602,6 +847,8 @@ class MavlinkVehicle:
             tm = self._tm
             if mtype == "HEARTBEAT":
                 if from_autopilot and msg.type != mavlink.MAV_TYPE_GCS:
+                    if isinstance(self._conn, AutopilotUdp) and (self._signing_key is None or getattr(msg, "_signed", False)):
+                        self._conn.pin()
                     self._on_heartbeat(msg, now_s)
             elif mtype == "COMMAND_ACK":
                 self._on_ack(msg)
@@ -618,6 +865,13 @@ class MavlinkVehicle:
                 log.info("autopilot: %s", text)
             elif not from_autopilot:
                 return
+            elif mtype == "PARAM_VALUE":
+                self._params[msg.param_id] = (now_s, param_from_wire(msg.param_value, msg.param_type), msg.param_type)
+                self._changed.notify_all()
+            elif mtype in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT"):
+                if getattr(msg, "target_system", 0) in (0, cfg.system_id):
+                    self._mission_replies.append((now_s, msg))
+                    self._changed.notify_all()
             elif mtype == "LOCAL_POSITION_NED":
                 tm.position_s = now_s
                 tm.position_ned_m = (msg.x, msg.y, msg.z)

@@ -25,15 +25,17 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from mavsdk import ComponentType, Configuration, ConnectionResult, LogLevel, Mavsdk, MavsdkError, log_subscribe
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.camera import Camera
+from mavsdk.plugins.geofence import FenceType, Geofence, GeofenceData, Point, Polygon
 from mavsdk.plugins.gimbal import ControlMode, Gimbal, GimbalMode, SendMode
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.offboard import Offboard, PositionNedYaw
+from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from missions.adapters import (
@@ -46,6 +48,9 @@ from missions.adapters import (
     OFFBOARD_STREAM_LEAD_S,
     AdapterTelemetry,
     BootTracker,
+    fence_reference,
+    float32,
+    ned_to_geodetic,
     GeoReference,
     geodetic_to_ned,
     requested_image_count,
@@ -166,6 +171,9 @@ class MavsdkVehicle:
         self._gimbal: Gimbal | None = None
         self._camera: Camera | None = None
         self._direct: MavlinkDirect | None = None
+        self._param: Param | None = None
+        self._geofence: Geofence | None = None
+        self._param_is_int: dict[str, bool] = {}  # learnt from the first read of each name
         self._offboard_lock = threading.Lock()  # the offboard plugin is swapped in stop_setpoints
         self._setpoint: tuple[Ned, float] | None = None
         self._stream_started_s: float | None = None
@@ -209,6 +217,8 @@ class MavsdkVehicle:
         self._telemetry = Telemetry(system)
         self._gimbal = Gimbal(system)
         self._direct = MavlinkDirect(system)
+        self._param = Param(system)
+        self._geofence = Geofence(system)
         if cfg.camera == "mavlink":
             self._camera = Camera(system)
         self._subscribe()
@@ -613,6 +623,63 @@ class MavsdkVehicle:
             SendMode.ONCE,
             command=MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
         )
+
+    # ------------------------------------------------------------------ parameters and geofence
+
+    def get_param(self, name: str) -> float | None:
+        """MAVSDK's param plugin; the type (REAL32 or INT32) is learnt from the first read."""
+        value = self._read_param(name)
+        return None if value is None else float(value)
+
+    def _read_param(self, name: str) -> float | int | None:
+        if self._param is None:
+            return None
+        kinds = [self._param_is_int[name]] if name in self._param_is_int else [False, True]
+        for is_int in kinds:
+            try:
+                value = self._param.get_param_int(name) if is_int else self._param.get_param_float(name)
+            except ParamError as exc:
+                if exc.result.name == "WRONG_TYPE":
+                    continue
+                log.warning("parameter %s: %s", name, exc)
+                return None
+            self._param_is_int[name] = is_int
+            return value
+        return None
+
+    def set_param(self, name: str, value: float) -> CommandResult:
+        """set_param_int/float in the parameter's own type, then a read back that must equal ``value``."""
+        if self._read_param(name) is None:
+            return CommandResult("param", False, "TIMEOUT", f"{name}: the autopilot does not answer for it")
+        is_int = self._param_is_int[name]
+        if is_int and not (math.isfinite(value) and value == int(value)):
+            return CommandResult("param", False, "DENIED", f"{name} is an integer parameter: {value!r} is not an int32")
+        setter = self._param.set_param_int if is_int else self._param.set_param_float
+        result = self._call("param", setter, name, int(value) if is_int else float(value))
+        if not result.accepted:
+            return result
+        got = self._read_param(name)
+        want = float(value) if is_int else float32(float(value))
+        if got is None:
+            return CommandResult("param", False, "TIMEOUT", f"{name}: no answer to the read back")
+        if float(got) != want:
+            return CommandResult("param", False, "DENIED", f"{name}: the autopilot kept {got:g}, not {want:g}")
+        return CommandResult("param", True, "ACCEPTED", f"{name} = {got:g}")
+
+    def upload_geofence(self, polygon_ne_m: Sequence[tuple[float, float]]) -> CommandResult:
+        """MAVSDK's geofence plugin: one inclusion polygon, lat/lon through the EKF origin."""
+        vertices = [(float(n), float(e)) for n, e in polygon_ne_m]
+        if len(vertices) < 3:
+            return CommandResult("geofence", False, "DENIED", "a fence polygon needs at least 3 vertices")
+        with self._lock:
+            ref = fence_reference(self._tm)
+        if ref is None:
+            return CommandResult("geofence", False, "FAILED", "EKF origin unknown: no GPS_GLOBAL_ORIGIN or HOME_POSITION heard")
+        points = [Point(*ned_to_geodetic((n, e, 0.0), ref)[:2]) for n, e in vertices]
+        data = GeofenceData(polygons=[Polygon(points, FenceType.INCLUSION)], circles=[])
+        result = self._call("geofence", self._geofence.upload_geofence, data)
+        return CommandResult("geofence", result.accepted, result.result,
+                             f"{len(points)} vertices" if result.accepted else result.detail)
 
     def _find_gimbal(self) -> int | None:
         if self._gimbal_id is None:

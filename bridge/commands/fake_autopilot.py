@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import threading
@@ -35,8 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--signing-key-file", metavar="FILE", help="32-byte MAVLink 2 signing key (raw or 64 hex digits)")
     p.add_argument("--home", metavar="LAT,LON,ALT_M", help="home position in degrees and metres AMSL (default PX4 SITL's)")
     p.add_argument("--com-of-loss-t-s", type=float, default=1.0, help="offboard loss timeout COM_OF_LOSS_T in s (default 1.0)")
-    p.add_argument("--offboard-loss-action", choices=["hold", "land", "rtl"], default="hold",
-                   help="failsafe when setpoints stop (COM_OBL_RC_ACT, default hold)")
+    p.add_argument("--offboard-loss-action", choices=["position", "hold", "land", "rtl"], default="position",
+                   help="failsafe when setpoints stop (COM_OBL_RC_ACT; default position, PX4's, which without RC is Hold)")
     p.add_argument("--takeoff-alt-m", type=float, default=2.5, help="MIS_TAKEOFF_ALT in m (default 2.5)")
     p.add_argument("--gimbal-rate-deg-s", type=float, default=120.0, help="gimbal slew rate in deg/s (default 120)")
     p.add_argument("--prearm-fail", action="store_true", help="make the pre-arm checks fail (arming is refused)")
@@ -51,7 +52,13 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     home: dict[str, float] = {}
     if args.home:
-        lat, lon, alt = (float(v) for v in args.home.split(","))
+        try:
+            lat, lon, alt = (float(v) for v in args.home.split(","))
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and all(map(math.isfinite, (lat, lon, alt)))):
+                raise ValueError
+        except ValueError:
+            print(f"gaze-inspect fake-autopilot: --home {args.home!r}: expected LAT,LON,ALT_M (degrees, metres AMSL)", file=sys.stderr)
+            return 2
         home = dict(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
     try:
         key = load_signing_key(args.signing_key_file) if args.signing_key_file else None

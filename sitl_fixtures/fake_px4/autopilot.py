@@ -1,7 +1,7 @@
 """The fake PX4 autopilot: one thread owns the socket, the vehicle model and the protocol state.
 
 ``FakePX4`` is thin: it composes one mixin per protocol (``commander``, ``navigator``,
-``offboard``, ``telemetry``, ``params``, ``gimbal``, ``camera``, ...; see ``common`` for what
+``offboard``, ``telemetry``, ``params``, ``mission``, ``gimbal``, ``camera``; see ``common`` for what
 each declares) and owns the lifecycle, the socket thread, sending, the signing check and the
 dispatch of what arrives. The thread waits on the socket with ``select`` until the next physics
 tick (100 Hz) or the next delayed datagram, handles what arrived, steps the model, sends the due
@@ -26,6 +26,7 @@ from .config import FakePX4Config, parse_udp_url
 from .faults import Faults
 from .gimbal import Gimbal
 from .link import UdpLink, check_signature, signing_timestamp_now
+from .mission import Mission
 from .model import Target
 from .navigator import Navigator
 from .offboard import Offboard
@@ -43,7 +44,7 @@ class FakePX4State:
     mode: str
     armed: bool
     landed: bool
-    position_ned_m: tuple[float, float, float]
+    position_ned_m: tuple[float, float, float]  # true position (local NED about the EKF origin)
     velocity_ned_m_s: tuple[float, float, float]
     yaw_deg: float
     gimbal_pitch_deg: float
@@ -55,9 +56,11 @@ class FakePX4State:
     rebooting: bool
     gimbal_primary_control: tuple[int, int]  # (sysid, compid), (0, 0) when nobody
     rejected_unsigned: int  # frames dropped by the signing check
+    estimate_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # what LOCAL_POSITION_NED reports (truth + wander)
+    home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # HOME_POSITION x, y, z
 
 
-class FakePX4(Commander, Navigator, Offboard, Telemetry, Params, Gimbal, Camera):
+class FakePX4(Commander, Navigator, Offboard, Telemetry, Params, Mission, Gimbal, Camera):
     """A fake PX4 v1.16 multicopter speaking MAVLink 2 on a real UDP socket (see package docs)."""
 
     HANDLERS = {
@@ -172,6 +175,8 @@ class FakePX4(Commander, Navigator, Offboard, Telemetry, Params, Gimbal, Camera)
                 rebooting=self._rebooting_until is not None,
                 gimbal_primary_control=self._gimbal_primary,
                 rejected_unsigned=self._rejected_unsigned,
+                estimate_ned_m=self._estimate()[0],
+                home_ned_m=self._home_ned,
             )
 
     def param(self, name: str) -> float:
@@ -191,21 +196,21 @@ class FakePX4(Commander, Navigator, Offboard, Telemetry, Params, Gimbal, Camera)
         self._has_flown = False
         self._landed = True
         self._landed_since = now
-        self._pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._reset_navigator()
+        self._pos: tuple[float, float, float] = self._home_ned  # on the ground at home
         self._vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._yaw = 0.0
         self._yaw_rate = 0.0
         self._user_mode = "HOLD"  # what the user asked for (PX4's user intention)
         self._failsafe_mode: str | None = None  # what a failsafe replaced it with
         self._mode_after_disarm = "HOLD"  # the last user mode in which arming is possible
-        self._hold_target: Target = Target((0.0, 0.0, 0.0), yaw_deg=0.0)
-        self._takeoff_alt_m = cfg.takeoff_alt_m
-        self._rtl_phase = "climb"
-        self._rtl_alt_m = cfg.rtl_return_alt_m
+        self._hold_target: Target = Target(self._home_ned, yaw_deg=0.0)
+        self._takeoff_alt_m = cfg.takeoff_alt_m  # above home
         self._setpoint: Target | None = None
         self._setpoint_times: deque[float] = deque(maxlen=256)
         self._reset_gimbal()
         self._reset_camera(now)
+        self._reset_mission()
         self._reset_streams(now)
         self._stream_timestamps.clear()
 
@@ -266,6 +271,7 @@ class FakePX4(Commander, Navigator, Offboard, Telemetry, Params, Gimbal, Camera)
         self._step_gimbal(dt)
         self._send_streams(now)
         self._send_camera_heartbeat(now)
+        self._retry_mission_requests(now)
 
     # ------------------------------------------------------------------ sending
     def _send(self, msg: mavlink.MAVLink_message, now: float, camera: bool = False) -> None:

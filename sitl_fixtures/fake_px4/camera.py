@@ -108,7 +108,7 @@ class Camera:
         if kind == "trigger":
             self._send(mav.camera_trigger_encode(int((now - self._boot_t) * 1e6), index), now)
         captured = mav.camera_image_captured_encode(
-            boot_ms, int(time.time() * 1e6), 0, int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(-self._pos[2] * 1000),
+            boot_ms, int(time.time() * 1e6), 0, int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(round(self._relative_alt_m() * 1000)),
             list(q), index, 1, url.encode(),
         )
         if camera:
@@ -121,7 +121,8 @@ class Camera:
         capture = CaptureRecord(
             t_s=now, camera=kind, image_index=index, position_ned_m=self._pos, yaw_deg=self._yaw,
             gimbal_pitch_deg=self._gimbal_pitch, gimbal_yaw_deg=self._gimbal_yaw, lat_deg=lat, lon_deg=lon, alt_m=alt,
-            relative_alt_m=-self._pos[2], attitude_q=q, file_url=url, time_boot_ms=boot_ms,
+            relative_alt_m=self._relative_alt_m(), attitude_q=q, file_url=url, time_boot_ms=boot_ms,
+            estimate_ned_m=self._estimate()[0],
         )
         self._captures.append(capture)
         self.record.add_capture(capture)

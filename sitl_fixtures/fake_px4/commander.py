@@ -161,11 +161,10 @@ class Commander:
         """Targets a mode starts from: hold where the vehicle can stop, climb from here, land here."""
         a = max(self._p("MPC_ACC_HOR_MAX"), 0.1)
         stop = tuple(p + v * abs(v) / (2 * a) for p, v in zip(self._pos, self._vel))
-        stop_z = 0.0 if self._landed else min(stop[2], 0.0)
+        stop_z = self._ground_z if self._landed else min(stop[2], self._ground_z)
         self._hold_target = Target((stop[0], stop[1], stop_z), yaw_deg=self._yaw)
         if mode == "RTL":
-            self._rtl_phase = "climb"
-            self._rtl_alt_m = max(self._p("RTL_RETURN_ALT"), -self._pos[2])
+            self._start_rtl()
 
     # ------------------------------------------------------------------ failsafes
     def _check_failsafes(self, now: float) -> None:

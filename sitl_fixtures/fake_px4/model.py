@@ -1,7 +1,7 @@
 """The vehicle and gimbal model (pure functions): limited-speed, limited-acceleration tracking.
 
-Positions are PX4 local NED metres with the origin at home on the ground (z = 0 is the
-ground, negative z is up). Yaw is heading from north in degrees.
+Positions are PX4 local NED metres about the estimator's origin; the ground is flat at
+``ground_z_m`` (home's z; larger z is lower). Yaw is heading from north in degrees.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 
 Vec3 = tuple[float, float, float]
-EARTH_RADIUS_M = 6_378_137.0
+EARTH_RADIUS_M = 6_371_000.0  # CONSTANTS_RADIUS_OF_EARTH (PX4 src/lib/geo/geo.h)
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,6 +37,7 @@ class Target:
 
 
 POSITION_GAIN_PER_S = 2.0
+WANDER_DAMPING = 0.7
 YAW_GAIN_PER_S = 3.0
 
 
@@ -82,10 +83,10 @@ def _axis(p: float, target_p: float | None, target_v: float | None, vmax: float,
     return 0.0
 
 
-def step_translation(pos: Vec3, vel: Vec3, target: Target, limits: Limits, dt_s: float) -> tuple[Vec3, Vec3]:
+def step_translation(pos: Vec3, vel: Vec3, target: Target, limits: Limits, dt_s: float, ground_z_m: float = 0.0) -> tuple[Vec3, Vec3]:
     """One control step: velocity moves toward the desired one at most max_accel*dt, then integrates.
 
-    The ground (z >= 0) stops any descent.
+    The ground (z >= ground_z_m) stops any descent.
     """
     want = desired_velocity(pos, target, limits)
     dv = tuple(w - v for w, v in zip(want, vel))
@@ -95,10 +96,36 @@ def step_translation(pos: Vec3, vel: Vec3, target: Target, limits: Limits, dt_s:
         dv = tuple(d / norm * max_dv for d in dv)
     new_vel = tuple(v + d for v, d in zip(vel, dv))
     new_pos = tuple(p + v * dt_s for p, v in zip(pos, new_vel))
-    if new_pos[2] >= 0.0:
-        new_pos = (new_pos[0], new_pos[1], 0.0)
+    if new_pos[2] >= ground_z_m:
+        new_pos = (new_pos[0], new_pos[1], ground_z_m)
         new_vel = (new_vel[0], new_vel[1], min(new_vel[2], 0.0))
     return new_pos, new_vel  # type: ignore[return-value]
+
+
+def step_wander(offset_m: float, rate_m_s: float, std_m: float, period_s: float, dt_s: float, gauss: float) -> tuple[float, float]:
+    """One step of a noise-driven damped oscillator x'' + 2 zeta w x' + w^2 x = sigma xi (w = 2 pi /
+    period, zeta = 0.7), whose stationary standard deviation is ``std_m`` (sigma^2 = 4 zeta w^3 std^2)
+    and that of its rate w * std_m. ``gauss`` is a standard normal draw. Returns (offset, rate)."""
+    if std_m <= 0.0:
+        return 0.0, 0.0
+    w = 2.0 * math.pi / period_s
+    sigma = math.sqrt(4.0 * WANDER_DAMPING * w**3) * std_m
+    accel = -2.0 * WANDER_DAMPING * w * rate_m_s - w * w * offset_m + sigma * gauss / math.sqrt(dt_s)
+    rate = rate_m_s + accel * dt_s
+    return offset_m + rate * dt_s, rate
+
+
+def point_in_polygon(point: tuple[float, float], polygon: list[tuple[float, float]]) -> bool:
+    """Whether (x, y) is inside a simple polygon (even-odd ray casting; the edge counts as inside
+    only by floating-point chance)."""
+    x, y = point
+    inside = False
+    n = len(polygon)
+    for i in range(n):
+        (x1, y1), (x2, y2) = polygon[i], polygon[(i + 1) % n]
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
 
 
 def step_yaw(yaw_deg: float, target: Target, limits: Limits, dt_s: float) -> tuple[float, float]:
@@ -126,6 +153,13 @@ def ned_to_global(ned: Vec3, home_lat_deg: float, home_lon_deg: float, home_alt_
     lat = home_lat_deg + math.degrees(ned[0] / EARTH_RADIUS_M)
     lon = home_lon_deg + math.degrees(ned[1] / (EARTH_RADIUS_M * math.cos(math.radians(home_lat_deg))))
     return lat, lon, home_alt_m - ned[2]
+
+
+def global_to_ned(lat_deg: float, lon_deg: float, alt_m: float, ref_lat_deg: float, ref_lon_deg: float, ref_alt_m: float) -> Vec3:
+    """(lat, lon, alt AMSL) -> local NED about a reference, the inverse of ``ned_to_global``."""
+    north = math.radians(lat_deg - ref_lat_deg) * EARTH_RADIUS_M
+    east = math.radians(lon_deg - ref_lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(ref_lat_deg))
+    return north, east, ref_alt_m - alt_m
 
 
 def euler_to_quaternion(roll_deg: float, pitch_deg: float, yaw_deg: float) -> tuple[float, float, float, float]:

@@ -67,6 +67,7 @@ class CaptureRecord:
     attitude_q: tuple[float, float, float, float]  # camera orientation in NED (w, x, y, z)
     file_url: str
     time_boot_ms: int
+    estimate_ned_m: Ned | None = None  # the position estimate the geotag carries (truth + hover wander)
 
 
 @dataclass(slots=True)

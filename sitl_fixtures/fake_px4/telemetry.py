@@ -25,7 +25,8 @@ SENSORS = (
     | M.MAV_SYS_STATUS_SENSOR_BATTERY
 )
 
-# Default stream rates of PX4's "onboard" MAVLink instance (the offboard API link), in Hz.
+# Stream rates of the offboard API link, in Hz; HOME_POSITION 0.5 Hz and GPS_GLOBAL_ORIGIN 1 Hz
+# as PX4 v1.16's MAVLINK_MODE_ONBOARD (src/modules/mavlink/mavlink_main.cpp), the others as before.
 DEFAULT_STREAMS_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
@@ -35,7 +36,8 @@ DEFAULT_STREAMS_HZ: dict[str, float] = {
     "ATTITUDE_QUATERNION": 10.0,
     "GLOBAL_POSITION_INT": 10.0,
     "GPS_RAW_INT": 2.0,
-    "HOME_POSITION": 1.0,
+    "HOME_POSITION": 0.5,
+    "GPS_GLOBAL_ORIGIN": 1.0,
     "BATTERY_STATUS": 1.0,
     "GIMBAL_MANAGER_STATUS": 5.0,
     "GIMBAL_DEVICE_ATTITUDE_STATUS": 20.0,
@@ -55,6 +57,7 @@ class Telemetry:
         "GLOBAL_POSITION_INT": "_global_position_int",
         "GPS_RAW_INT": "_gps_raw_int",
         "HOME_POSITION": "_home_position",
+        "GPS_GLOBAL_ORIGIN": "_gps_global_origin",
     }
     MESSAGES = {"HOME_POSITION": "_home_position"}
     COMMANDS = {
@@ -106,12 +109,22 @@ class Telemetry:
         return ACCEPTED, ""
 
     # ------------------------------------------------------------------ messages
+    def _origin(self) -> tuple[float, float, float]:
+        """The EKF origin (GPS_GLOBAL_ORIGIN): home moved by -home_ned (flat earth, as PX4's map projection)."""
+        cfg = self.config
+        hx, hy, hz = self._home_ned
+        return ned_to_global((-hx, -hy, -hz), cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m)
+
     def _home_position(self, now: float) -> Any:
         cfg = self.config
         return self._mav.home_position_encode(
             int(cfg.home_lat_deg * 1e7), int(cfg.home_lon_deg * 1e7), int(cfg.home_alt_m * 1000),
-            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int((now - self._boot_t) * 1e6),
+            *self._home_ned, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int((now - self._boot_t) * 1e6),
         )
+
+    def _gps_global_origin(self, now: float) -> Any:
+        lat, lon, alt = self._origin()
+        return self._mav.gps_global_origin_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int((now - self._boot_t) * 1e6))
 
     def _sys_status(self, now: float) -> Any:
         health = SENSORS | (M.MAV_SYS_STATUS_PREARM_CHECK if self._prearm_ok else 0)
@@ -147,7 +160,8 @@ class Telemetry:
         return self._mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def _local_position_ned(self, now: float) -> Any:
-        return self._mav.local_position_ned_encode(self._time_boot_ms(now), *self._pos, *self._vel)
+        pos, vel = self._estimate()
+        return self._mav.local_position_ned_encode(self._time_boot_ms(now), *pos, *vel)
 
     def _attitude(self, now: float) -> Any:
         return self._mav.attitude_encode(self._time_boot_ms(now), 0.0, 0.0, math.radians(self._yaw), 0.0, 0.0, math.radians(self._yaw_rate))
@@ -157,15 +171,19 @@ class Telemetry:
         return self._mav.attitude_quaternion_encode(self._time_boot_ms(now), *q, 0.0, 0.0, math.radians(self._yaw_rate), [0.0] * 4)
 
     def _global(self) -> tuple[float, float, float]:
-        cfg = self.config
-        return ned_to_global(self._pos, cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m)
+        """The global position estimate (lat, lon, alt AMSL): the local estimate about the EKF origin."""
+        return ned_to_global(self._estimate()[0], *self._origin())
+
+    def _relative_alt_m(self) -> float:
+        """Height of the estimate above home (GLOBAL_POSITION_INT.relative_alt, the geotags')."""
+        return self._ground_z - self._estimate()[0][2]
 
     def _global_position_int(self, now: float) -> Any:
         lat, lon, alt = self._global()
         hdg = int(round((self._yaw % 360.0) * 100)) % 36000
         return self._mav.global_position_int_encode(
-            self._time_boot_ms(now), int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(-self._pos[2] * 1000),
-            *(int(v * 100) for v in self._vel), hdg,
+            self._time_boot_ms(now), int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(round(self._relative_alt_m() * 1000)),
+            *(int(v * 100) for v in self._estimate()[1]), hdg,
         )
 
     def _gps_raw_int(self, now: float) -> Any:

@@ -56,7 +56,8 @@ def test_offboard_refused_without_setpoints_and_accepted_with_them(fake_px4, mav
     assert abs(fake_px4.state().yaw_deg - 90) < 2
     sps = fake_px4.record.setpoints_in_offboard()
     assert sps and all(m.fields["type_mask"] & M.POSITION_TARGET_TYPEMASK_VX_IGNORE for m in sps)
-    pos = client.wait_message("LOCAL_POSITION_NED", lambda m: math.dist((m.x, m.y, m.z), (4, -2, -3)) < 0.3, since=client.mark())
+    # the reported estimate wanders about the truth (hover_wander_m 0.22 m per axis): 1 m is > 4 std
+    pos = client.wait_message("LOCAL_POSITION_NED", lambda m: math.dist((m.x, m.y, m.z), (4, -2, -3)) < 1.0, since=client.mark())
     assert pos
 
 
@@ -67,7 +68,7 @@ def test_velocity_setpoints_honour_the_type_mask(fake_px4, mav_client):
     assert client.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
     wait_for(lambda: fake_px4.state().offboard_signal, 3, "offboard signal")
     assert client.command(SET_MODE, CUSTOM, 6) == M.MAV_RESULT_ACCEPTED
-    wait_for(lambda: fake_px4.state().position_ned_m[0] > 2.0, 10, "flying north")
+    wait_for(lambda: fake_px4.state().position_ned_m[0] > 3.0, 10, "flying north")
     s = fake_px4.state()
     assert s.velocity_ned_m_s[:2] == pytest.approx((1.0, -0.5), abs=0.01)
     assert s.position_ned_m[2] == pytest.approx(-2.0, abs=0.05)  # x, y ignored; z held as position
@@ -96,7 +97,8 @@ def test_takeoff_hold_land_then_auto_disarm(fake_px4_factory, mav_client):
     assert client.command(ARM, 1) == M.MAV_RESULT_ACCEPTED
     assert client.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == M.MAV_RESULT_ACCEPTED
     assert client.mode() in ("TAKEOFF", "HOLD")
-    wait_for(lambda: px4.state().mode == "HOLD" and abs(px4.state().position_ned_m[2] + 2.5) < 0.15, 10, "takeoff")
+    home_z = px4.state().home_ned_m[2]  # MIS_TAKEOFF_ALT 2.5 m is above home, which is not at z = 0
+    wait_for(lambda: px4.state().mode == "HOLD" and abs(home_z - px4.state().position_ned_m[2] - 2.5) < 0.15, 10, "takeoff")
     ext = client.wait_message("EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_IN_AIR)
     assert ext
     assert client.command(ARM, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # not landed
@@ -210,7 +212,7 @@ def test_trigger_camera_capture_via_digicam_control(fake_px4_factory, mav_client
     assert quat_pitch_deg(cap.q) == pytest.approx(-30, abs=0.01)
     assert cap.lat == int(px4.config.home_lat_deg * 1e7) and cap.relative_alt == 0
     rec = px4.record.captures()[0]
-    assert rec.camera == "trigger" and rec.gimbal_pitch_deg == -30 and rec.position_ned_m == (0.0, 0.0, 0.0)
+    assert rec.camera == "trigger" and rec.gimbal_pitch_deg == -30 and rec.position_ned_m == px4.state().home_ned_m
 
 
 def test_mavlink_camera_component_100(fake_px4_factory, mav_client):

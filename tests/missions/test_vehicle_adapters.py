@@ -26,6 +26,9 @@ MAV_RESULT_DENIED = 2
 MAV_RESULT_IN_PROGRESS = 5
 QUICK_LANDING = dict(land_speed_m_s=1.5, disarm_land_s=0.5)  # MPC_LAND_SPEED, COM_DISARM_LAND: short tests
 ADAPTERS = ["pymavlink", "mavsdk"]
+# The reported position estimate wanders about the true one as PX4 SITL's does (hover_wander_m,
+# 0.22 m std per axis, SPEC 13): what an adapter reports is checked within this (> 4 std).
+ESTIMATE_TOL_M = 1.0
 
 VehicleFactory = Callable[..., Vehicle]
 
@@ -54,8 +57,11 @@ def take_off(vehicle: Vehicle, px4: FakePX4, altitude_m: float = 2.0) -> None:
     result = vehicle.takeoff(altitude_m)
     assert result.accepted, result
     assert wait_for(lambda: px4.state().mode == "HOLD" and not px4.state().landed, timeout_s=6.0)
-    assert px4.state().position_ned_m[2] == pytest.approx(-altitude_m, abs=0.1)
-    assert wait_for(lambda: abs(vehicle.state().position_ned_m[2] + altitude_m) < 0.15, timeout_s=1.0)
+    home_z = px4.state().home_ned_m[2]  # heights are above home, which is not at local z = 0 (SPEC 13)
+    assert home_z - px4.state().position_ned_m[2] == pytest.approx(altitude_m, abs=0.1)
+    assert wait_for(lambda: vehicle.state().home_ned_m is not None, timeout_s=3.0)
+    assert vehicle.state().home_ned_m == pytest.approx(px4.state().home_ned_m, abs=1e-6)
+    assert wait_for(lambda: abs(home_z - vehicle.state().position_ned_m[2] - altitude_m) < ESTIMATE_TOL_M, timeout_s=1.0)
 
 
 def our_heartbeats(px4: FakePX4) -> list:
@@ -112,7 +118,7 @@ def test_offboard_flight_stream_and_rearm_after_offboard_landing(fake_px4_factor
         return math.dist(s.position_ned_m, target) < 0.1 and abs(s.yaw_deg - 30.0) < 2.0
 
     assert wait_for(reached, timeout_s=5.0)
-    assert wait_for(lambda: math.dist(vehicle.state().position_ned_m, target) < 0.15, timeout_s=1.0)
+    assert wait_for(lambda: math.dist(vehicle.state().position_ned_m, target) < ESTIMATE_TOL_M, timeout_s=1.0)
     assert abs(vehicle.state().yaw_deg - 30.0) < 2.0
 
     # OFFBOARD was requested only after >= 1 s of setpoints (SPEC 12)
@@ -169,7 +175,9 @@ def test_offboard_refused_without_setpoints_and_unconfirmed(fake_px4: FakePX4, c
 
 @pytest.mark.parametrize("adapter", ADAPTERS)
 def test_hold_rtl_and_land(fake_px4_factory, connect_vehicle, adapter: str) -> None:
-    fake_px4 = fake_px4_factory(rtl_return_alt_m=3.0, **QUICK_LANDING)  # RTL_RETURN_ALT: a short climb
+    # RTL_RETURN_ALT 3 m: a short climb; RTL_CONE_ANG 0: the climb happens at home too (PX4's cone
+    # would land at once there, before the 1 Hz heartbeat shows RTL)
+    fake_px4 = fake_px4_factory(rtl_return_alt_m=3.0, rtl_cone_ang_deg=0, **QUICK_LANDING)
     vehicle = connect_vehicle(fake_px4, adapter)
     take_off(vehicle, fake_px4, 2.0)
     assert vehicle.hold().accepted
