@@ -352,6 +352,11 @@ class MavlinkVehicle:
             return vehicle_state(self._tm, time.monotonic(), self.config.link_timeout_s, self._boot.boot_count)
 
     @property
+    def foreign_datagrams(self) -> int:
+        """Datagrams dropped on a udpin link because they came from other than the autopilot's address."""
+        return getattr(self._conn, "foreign_datagrams", 0)
+
+    @property
     def signature_rejects(self) -> int:
         """Frames refused by the signing check so far (0 without signing)."""
         return 0 if self._guard is None else self._guard.rejected
@@ -647,7 +652,9 @@ class MavlinkVehicle:
         with self._lock:
             ref = fence_reference(self._tm)
         if ref is None:
-            self._command("request origin", mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, tries=1)
+            # PX4 sends GPS_GLOBAL_ORIGIN only when the origin changes (and not on request), but
+            # HOME_POSITION with home's local x, y, z serves as well
+            self._command("request home", mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, tries=1)
             with self._changed:
                 self._changed.wait_for(lambda: fence_reference(self._tm) is not None, self.config.command_timeout_s)
                 ref = fence_reference(self._tm)

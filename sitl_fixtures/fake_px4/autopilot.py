@@ -179,6 +179,11 @@ class FakePX4(Commander, Navigator, Offboard, Telemetry, Params, Mission, Gimbal
                 home_ned_m=self._home_ned,
             )
 
+    def geofence(self) -> list[list[tuple[float, float]]]:
+        """The inclusion polygons uploaded, in local (north, east) metres about the EKF origin."""
+        with self._lock:
+            return [list(p) for p in self._fence_polygons]
+
     def param(self, name: str) -> float:
         """A parameter's current value (as the vehicle uses it)."""
         with self._lock:

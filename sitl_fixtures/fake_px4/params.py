@@ -106,8 +106,8 @@ class Params:
             return
         names = list(self._params)
         name = msg.param_id if msg.param_index < 0 else (names[msg.param_index] if msg.param_index < len(names) else None)
-        if name not in self._params:
-            self._statustext(M.MAV_SEVERITY_WARNING, f"[pm] unknown param: {msg.param_id}", now)
+        if name not in self._params:  # PX4 answers nothing (measured on v1.16 SITL)
+            log.warning("PARAM_REQUEST_READ: unknown param %s", msg.param_id)
             return
         self._send_param(name, names.index(name), now)
 

@@ -25,8 +25,11 @@ SENSORS = (
     | M.MAV_SYS_STATUS_SENSOR_BATTERY
 )
 
-# Stream rates of the offboard API link, in Hz; HOME_POSITION 0.5 Hz and GPS_GLOBAL_ORIGIN 1 Hz
-# as PX4 v1.16's MAVLINK_MODE_ONBOARD (src/modules/mavlink/mavlink_main.cpp), the others as before.
+# Stream rates of the offboard API link, in Hz; HOME_POSITION 0.5 Hz as PX4 v1.16's
+# MAVLINK_MODE_ONBOARD (src/modules/mavlink/mavlink_main.cpp; 0.5 Hz measured on SITL too).
+# GPS_GLOBAL_ORIGIN is configured at 1 Hz there but only sent when the origin changes: a SITL
+# sent none in 6 s after start-up, and answered MAV_CMD_REQUEST_MESSAGE for it ACCEPTED with
+# nothing following; the fake sends it once, ORIGIN_AFTER_BOOT_S after boot, and does the same.
 DEFAULT_STREAMS_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
@@ -37,11 +40,14 @@ DEFAULT_STREAMS_HZ: dict[str, float] = {
     "GLOBAL_POSITION_INT": 10.0,
     "GPS_RAW_INT": 2.0,
     "HOME_POSITION": 0.5,
-    "GPS_GLOBAL_ORIGIN": 1.0,
+    "GPS_GLOBAL_ORIGIN": 0.0,  # sent once the origin is set (after boot), not periodically
     "BATTERY_STATUS": 1.0,
     "GIMBAL_MANAGER_STATUS": 5.0,
     "GIMBAL_DEVICE_ATTITUDE_STATUS": 20.0,
 }
+
+
+ORIGIN_AFTER_BOOT_S = 0.5
 
 
 class Telemetry:
@@ -72,6 +78,7 @@ class Telemetry:
             name: 1.0 / hz if hz > 0 else 0.0 for name, hz in {**DEFAULT_STREAMS_HZ, **self.config.stream_rates_hz}.items()
         }
         self._next_due: dict[str, float] = {name: now for name in self._intervals}
+        self._origin_due: float | None = now + ORIGIN_AFTER_BOOT_S
 
     def _send_streams(self, now: float) -> None:
         for name, interval in self._intervals.items():
@@ -79,6 +86,9 @@ class Telemetry:
                 self._send(self._STREAMS[name](self, now), now)
                 due = self._next_due[name] + interval
                 self._next_due[name] = due if due > now else now + interval
+        if self._origin_due is not None and now >= self._origin_due:
+            self._origin_due = None
+            self._send(self._gps_global_origin(now), now)
 
     def _cmd_set_message_interval(self, p: tuple[float, ...], src: Src, now: float, after: After) -> CommandOutcome:
         msg_id, interval_us = pint(p[0]), p[1]
@@ -98,6 +108,8 @@ class Telemetry:
     def _cmd_request_message(self, p: tuple[float, ...], src: Src, now: float, after: After) -> CommandOutcome:
         msg_id = pint(p[0])
         name = M.mavlink_map[msg_id].msgname if msg_id in M.mavlink_map else None
+        if name == "GPS_GLOBAL_ORIGIN":
+            return ACCEPTED, ""  # as PX4 v1.16 SITL: accepted, and nothing is sent
         builder = self._MESSAGES.get(name) or self._STREAMS.get(name)
         if builder is None:
             return FAILED, ""  # SPEC 12: FAILED, not UNSUPPORTED (MAVSDK retries those)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import time
 from collections.abc import Callable, Iterator
 
@@ -379,3 +380,113 @@ def test_in_progress_waits_without_resending(fake_px4: FakePX4, connect_vehicle)
     assert (result.accepted, result.result) == (False, "TIMEOUT")
     sent = [m for m in fake_px4.record.messages("COMMAND_LONG", "in", since_s=since) if m.fields["command"] == MAV_CMD_DO_SET_MODE]
     assert len(sent) == 1
+
+
+# ---------------------------------------------------------------------- parameters and geofence
+
+
+@pytest.mark.parametrize("adapter", ADAPTERS)
+def test_params_read_set_and_read_back_real32_and_int32(fake_px4: FakePX4, connect_vehicle, adapter: str) -> None:
+    vehicle = connect_vehicle(fake_px4, adapter)
+    assert vehicle.get_param("RTL_RETURN_ALT") == 30.0  # PX4 v1.16's multicopter default
+    result = vehicle.set_param("RTL_RETURN_ALT", 12.5)
+    assert result.accepted, result
+    assert fake_px4.param("RTL_RETURN_ALT") == 12.5 and vehicle.get_param("RTL_RETURN_ALT") == 12.5
+    sets = fake_px4.record.messages("PARAM_SET", "in")
+    assert sets[-1].fields["param_type"] == 9 and sets[-1].fields["param_value"] == 12.5  # REAL32
+    assert vehicle.get_param("GF_ACTION") == 2.0  # INT32, decoded bytewise
+    result = vehicle.set_param("GF_ACTION", 3)
+    assert result.accepted, result
+    assert fake_px4.param("GF_ACTION") == 3 and vehicle.get_param("GF_ACTION") == 3.0
+    sent = fake_px4.record.messages("PARAM_SET", "in")[-1].fields
+    assert sent["param_type"] == 6 and struct.unpack("<i", struct.pack("<f", sent["param_value"]))[0] == 3
+    refused = vehicle.set_param("GF_ACTION", 2.5)
+    assert (refused.accepted, refused.result) == (False, "DENIED") and fake_px4.param("GF_ACTION") == 3
+
+
+def test_unknown_param_is_none_and_its_set_times_out(fake_px4: FakePX4, connect_vehicle) -> None:
+    vehicle = connect_vehicle(fake_px4, "pymavlink", command_timeout_s=0.3, command_retries=1)
+    assert vehicle.get_param("NO_SUCH_PARAM") is None  # PX4 answers nothing for an unknown name
+    assert vehicle.set_param("NO_SUCH_PARAM", 1.0).result == "TIMEOUT"
+
+
+@pytest.mark.parametrize("adapter", ADAPTERS)
+def test_geofence_upload_read_back_and_breach_holds(fake_px4_factory, connect_vehicle, adapter: str) -> None:
+    fake_px4 = fake_px4_factory(hover_wander_m=0.0)  # wander off: where the breach stops is read from the true track
+    vehicle = connect_vehicle(fake_px4, adapter)
+    assert wait_for(lambda: vehicle.state().home_ned_m is not None, timeout_s=3.0)
+    polygon = [(6.0, 4.0), (6.0, -4.0), (-3.0, -4.0), (-3.0, 4.0)]  # local north, east
+    result = vehicle.upload_geofence(polygon)
+    assert result.accepted, result
+    fence = fake_px4.geofence()
+    assert len(fence) == 1 and all(math.dist(a, b) < 0.02 for a, b in zip(fence[0], polygon))  # as PX4 stores it
+    items = fake_px4.record.messages("MISSION_ITEM_INT", "in")
+    assert {m.fields["command"] for m in items} == {5001} and {m.fields["mission_type"] for m in items} == {1}
+    take_off(vehicle, fake_px4, 2.0)
+    home_z = fake_px4.state().home_ned_m[2]
+    vehicle.set_position_setpoint((10.0, 0.0, home_z - 2.0), 0.0)  # through the north edge at 6 m
+    assert vehicle.start_offboard().accepted
+    assert wait_for(lambda: fake_px4.state().mode == "HOLD", timeout_s=10.0)  # GF_ACTION 2: Hold
+    assert 6.0 < fake_px4.state().position_ned_m[0] < 8.5
+    assert wait_for(lambda: vehicle.state().flight_mode == "HOLD", timeout_s=2.0)
+    vehicle.stop_setpoints()
+
+
+# ---------------------------------------------------------------------- the udpin link (issue 13 item 4)
+
+
+def _udpin_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_udpin_sends_only_to_the_autopilot_not_to_whoever_sends_a_datagram(fake_px4_factory) -> None:
+    port = _udpin_port()
+    px4 = fake_px4_factory(listen=None, connect=f"udp://127.0.0.1:{port}")
+    vehicle = make_vehicle(VehicleConfig(url=f"udpin://127.0.0.1:{port}"), "pymavlink")
+    strangers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(20)]
+    try:
+        assert vehicle.connect(timeout_s=5.0)
+        for s in strangers:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.0)
+            s.sendto(b"\xfd", ("127.0.0.1", port))  # one datagram each, as the red team's
+        vehicle.set_position_setpoint((0.0, 0.0, -1.0), 0.0)  # a stream going out, and heartbeats
+        time.sleep(2.5)
+        for s in strangers:
+            with pytest.raises(BlockingIOError):
+                s.recvfrom(65535)  # nothing came to any of them
+        assert vehicle.foreign_datagrams == len(strangers)
+        ours = [m for m in px4.record.messages("SET_POSITION_TARGET_LOCAL_NED", "in")]
+        assert len(ours) >= 30 and len(our_heartbeats(px4)) >= 2  # the autopilot still gets everything
+    finally:
+        vehicle.close()
+        for s in strangers:
+            s.close()
+
+
+def test_udpin_refuses_a_port_another_process_holds() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as pymavlink binds: still refused
+        holder.bind(("127.0.0.1", 0))
+        port = holder.getsockname()[1]
+        vehicle = make_vehicle(VehicleConfig(url=f"udpin://127.0.0.1:{port}"), "pymavlink")
+        try:
+            assert not vehicle.connect(timeout_s=0.5)
+            assert "already in use" in vehicle.open_error
+        finally:
+            vehicle.close()
+
+
+def test_a_second_adapter_cannot_take_the_first_ones_port(fake_px4_factory) -> None:
+    port = _udpin_port()
+    fake_px4_factory(listen=None, connect=f"udp://127.0.0.1:{port}")
+    first = make_vehicle(VehicleConfig(url=f"udpin://127.0.0.1:{port}"), "pymavlink")
+    second = make_vehicle(VehicleConfig(url=f"udpin://127.0.0.1:{port}"), "pymavlink")
+    try:
+        assert first.connect(timeout_s=5.0)
+        assert not second.connect(timeout_s=0.5) and "already in use" in second.open_error
+    finally:
+        first.close()
+        second.close()
