@@ -97,6 +97,91 @@ def make_vehicle(config: VehicleConfig, adapter: str = "pymavlink") -> Vehicle:
     raise ValueError(f"unknown vehicle adapter {adapter!r}; choose one of {', '.join(ADAPTERS)}")
 
 
+# ----------------------------------------------------------------------------- config checks
+
+URL_SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin", "tcpout", "serial")
+CAMERA_KINDS = ("trigger", "mavlink")
+# (low, high) inclusive bounds of the numeric settings. PX4 enters OFFBOARD only while setpoints
+# come faster than 2 Hz (SPEC 11); more than 100 Hz only loads the link.
+_RANGES: dict[str, tuple[float, float]] = {
+    "setpoint_rate_hz": (2.5, 100.0),
+    "link_timeout_s": (0.5, 60.0),
+    "command_timeout_s": (0.05, 30.0),
+}
+_ID_FIELDS = ("system_id", "component_id", "target_system", "target_component", "camera_component")
+
+
+def validate_vehicle_config(config: VehicleConfig, where: str, adapter: str | None = None) -> None:
+    """Refuse, before anything opens, a vehicle setting that would fail at run time: ValueError
+    naming it, e.g. ``[drones.d1] system_id = 300: must be 1-255``. Checks the MAVLink ids, the
+    URL (scheme, host, port 1-65535, that a serial device exists), the timeouts and rates, the
+    camera kind, the signing key file (readable, 32 raw bytes or 64 hex digits), that
+    require_signing has a key and, with ``adapter``, that the MAVSDK adapter is not asked to sign."""
+
+    def bad(name: str, value: object, why: str) -> ValueError:
+        return ValueError(f"{where} {name} = {value!r}: {why}")
+
+    for name in _ID_FIELDS:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 255:
+            raise bad(name, value, "must be an integer 1-255 (a MAVLink system/component id)")
+    for name, (low, high) in _RANGES.items():
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not low <= value <= high:
+            raise bad(name, value, f"must be a number from {low:g} to {high:g}")
+    retries = config.command_retries
+    if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 10:
+        raise bad("command_retries", retries, "must be an integer 0-10")
+    if config.camera not in CAMERA_KINDS:
+        raise bad("camera", config.camera, f"must be one of {', '.join(CAMERA_KINDS)}")
+    _validate_url(config.url, lambda why: bad("url", config.url, why))
+    address = config.extra.get("autopilot_address") if isinstance(config.extra, dict) else None
+    if address is not None:
+        _validate_host_port(str(address), lambda why: bad("autopilot_address", address, why))
+    if config.signing_key_file is not None:
+        try:
+            load_signing_key(config.signing_key_file)
+        except (OSError, ValueError) as exc:
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise bad("signing_key_file", config.signing_key_file, reason) from None
+    elif config.require_signing:
+        raise bad("require_signing", True, "needs signing_key_file")
+    if adapter == "mavsdk" and (config.signing_key_file is not None or config.require_signing):
+        raise ValueError(f"{where} adapter = 'mavsdk': MAVSDK 4.1 cannot sign; MAVLink 2 signing needs adapter = 'pymavlink'")
+    if adapter is not None and adapter not in ADAPTERS:
+        raise ValueError(f"{where} adapter = {adapter!r}: must be one of {', '.join(ADAPTERS)}")
+
+
+def _validate_url(url: object, bad: Callable[[str], ValueError]) -> None:
+    if not isinstance(url, str) or not url:
+        raise bad("must be a MAVLink URL such as udpin://0.0.0.0:14540")
+    if "://" in url:
+        scheme, rest = url.split("://", 1)
+    else:  # pymavlink's own form, e.g. udpout:127.0.0.1:14540
+        scheme, _, rest = url.partition(":")
+    scheme = scheme.lower()
+    if scheme not in URL_SCHEMES:
+        raise bad(f"scheme {scheme!r} is not one of {', '.join(URL_SCHEMES)}")
+    if scheme == "serial":
+        device, sep, baud = rest.rpartition(":")
+        if not sep or not baud.isdigit():
+            device, baud = rest, "57600"
+        if not device or not Path(device).exists():
+            raise bad(f"serial device {device!r} does not exist")
+        if not 50 <= int(baud) <= 12_000_000:
+            raise bad(f"baud {baud} out of range")
+        return
+    _validate_host_port(rest, bad)
+
+
+def _validate_host_port(text: str, bad: Callable[[str], ValueError]) -> None:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise bad("needs HOST:PORT")
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise bad(f"port {port!r} must be 1-65535")
+
+
 # ----------------------------------------------------------------------------- URLs
 
 
@@ -394,9 +479,15 @@ def requested_image_count(
 # ----------------------------------------------------------------------------- signing
 
 
+MAX_KEY_FILE_BYTES = 80  # 64 hex digits with surrounding whitespace
+
+
 def load_signing_key(path: str | Path) -> bytes:
     """A MAVLink 2 signing key: a file of 64 hex characters, or exactly 32 raw bytes."""
-    data = Path(path).read_bytes()
+    with open(path, "rb") as f:
+        data = f.read(MAX_KEY_FILE_BYTES + 1)  # never more (a key file of /dev/zero must not fill memory)
+    if len(data) > MAX_KEY_FILE_BYTES:
+        raise ValueError(f"signing key file {path} is longer than a key (64 hex characters or 32 raw bytes)")
     text = data.strip()
     if len(text) == 64:
         try:

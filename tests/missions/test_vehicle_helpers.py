@@ -12,10 +12,17 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from missions.adapters import (  # noqa: E402
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
     BootTracker,
     GeoReference,
     PymavlinkEndpoint,
+    float32,
     geodetic_to_ned,
+    ned_to_geodetic,
+    param_from_wire,
+    param_to_wire,
+    validate_vehicle_config,
     gimbal_pitch_yaw_deg,
     load_signing_key,
     make_vehicle,
@@ -225,3 +232,97 @@ def test_pymavlink_adapter_refuses_bad_signing_config_at_construction(tmp_path) 
     (tmp_path / "bad.key").write_text("not a key")
     with pytest.raises(ValueError, match="64 hex"):
         MavlinkVehicle(VehicleConfig(signing_key_file=str(tmp_path / "bad.key")))
+
+
+# ---------------------------------------------------------------------- parameters, fence vertices
+
+
+def test_int32_params_travel_bytewise_and_real32_as_is() -> None:
+    # hand-computed: the int32 3 is the bit pattern 0x00000003, the float 4.2e-45 (a denormal)
+    assert param_to_wire(3, MAV_PARAM_TYPE_INT32) == pytest.approx(4.2e-45, rel=0.01)
+    assert param_from_wire(param_to_wire(-7, MAV_PARAM_TYPE_INT32), MAV_PARAM_TYPE_INT32) == -7.0
+    assert param_to_wire(2.5, MAV_PARAM_TYPE_REAL32) == 2.5 == param_from_wire(2.5, MAV_PARAM_TYPE_REAL32)
+    for bad in (2.5, math.nan, 2.0**31):
+        with pytest.raises(ValueError):
+            param_to_wire(bad, MAV_PARAM_TYPE_INT32)
+    assert float32(0.1) != 0.1 and float32(0.1) == pytest.approx(0.1, rel=1e-7)
+
+
+def test_fence_vertex_conversion_inverts_geotags_through_a_reference_with_local_offset() -> None:
+    home = GeoReference(47.397742, 8.545594, 488.0, (1.0, -2.0, 0.5))  # home is not at the origin
+    lat, lon, alt = ned_to_geodetic((11.0, -2.0, 0.5), home)  # 10 m north of home
+    assert lat - home.lat_deg == pytest.approx(math.degrees(10.0 / 6_371_000.0), rel=1e-9) and lon == home.lon_deg
+    assert alt == 488.0
+    assert geodetic_to_ned(lat, lon, alt, home) == pytest.approx((11.0, -2.0, 0.5), abs=1e-6)
+
+
+# ---------------------------------------------------------------------- validate_vehicle_config (issue 13 item 5)
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        (dict(system_id=300), "[drones.d1] system_id = 300: must be an integer 1-255"),
+        (dict(system_id=0), "system_id = 0: must be"),
+        (dict(component_id=True), "component_id = True: must be"),
+        (dict(target_system=256), "target_system = 256"),
+        (dict(target_component=-1), "target_component = -1"),
+        (dict(camera_component=1_000_000), "camera_component = 1000000"),
+        (dict(url="http://127.0.0.1:14540"), "url = 'http://127.0.0.1:14540': scheme 'http' is not one of"),
+        (dict(url="udpin://0.0.0.0:99999"), "port '99999' must be 1-65535"),
+        (dict(url="udpin://0.0.0.0:notaport"), "port 'notaport' must be 1-65535"),
+        (dict(url="udpout://:14540"), "needs HOST:PORT"),
+        (dict(url="udpout:127.0.0.1"), "needs HOST:PORT"),
+        (dict(url=""), "must be a MAVLink URL"),
+        (dict(url="serial:///dev/no-such-tty:57600"), "serial device '/dev/no-such-tty' does not exist"),
+        (dict(link_timeout_s=1e300), "link_timeout_s = 1e+300: must be a number from 0.5 to 60"),
+        (dict(command_timeout_s=math.nan), "command_timeout_s = nan"),
+        (dict(setpoint_rate_hz=2.0), "setpoint_rate_hz = 2.0"),  # PX4 needs more than 2 Hz
+        (dict(command_retries=1e20), "command_retries = 1e+20"),
+        (dict(camera="webcam"), "camera = 'webcam'"),
+        (dict(require_signing=True), "require_signing = True: needs signing_key_file"),
+        (dict(extra={"autopilot_address": "127.0.0.1:0"}), "autopilot_address = '127.0.0.1:0': port '0'"),
+    ],
+)
+def test_validate_vehicle_config_names_the_setting(fields: dict, message: str) -> None:
+    with pytest.raises(ValueError) as err:
+        validate_vehicle_config(VehicleConfig(**fields), "[drones.d1]")
+    assert message in str(err.value) and str(err.value).startswith("[drones.d1] ")
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (None, "No such file or directory"),
+        (b"", "must hold 64 hex characters or 32 raw bytes"),
+        (b"ab" * 15, "must hold 64 hex characters"),  # 30 hex digits (or 30 raw bytes): too short
+        (b"zz" * 32, "must hold 64 hex characters"),  # not hex, and not 32 raw bytes
+        (b"0" * 200, "longer than a key"),
+    ],
+)
+def test_validate_vehicle_config_checks_the_signing_key_file(tmp_path, content, message) -> None:
+    path = tmp_path / "key"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(ValueError) as err:
+        validate_vehicle_config(VehicleConfig(signing_key_file=str(path)), "[drones.d1]")
+    assert str(err.value).startswith("[drones.d1] signing_key_file = ") and message in str(err.value)
+
+
+def test_validate_vehicle_config_accepts_good_settings_and_refuses_mavsdk_signing(tmp_path) -> None:
+    key = tmp_path / "key.hex"
+    key.write_text("ab" * 32 + "\n")
+    for url in ("udpin://0.0.0.0:14540", "udp://:14540" if False else "udp://0.0.0.0:14540", "tcp://127.0.0.1:5760",
+                "udpout:127.0.0.1:14540", f"serial://{os.devnull}:57600"):
+        validate_vehicle_config(VehicleConfig(url=url), "[drones.d1]")
+    signed = VehicleConfig(signing_key_file=str(key), require_signing=True)
+    validate_vehicle_config(signed, "[drones.d1]", adapter="pymavlink")
+    with pytest.raises(ValueError, match=r"\[drones.d1\] adapter = 'mavsdk': MAVSDK 4.1 cannot sign"):
+        validate_vehicle_config(signed, "[drones.d1]", adapter="mavsdk")
+    with pytest.raises(ValueError, match="adapter = 'ardupilot'"):
+        validate_vehicle_config(VehicleConfig(), "[drones.d1]", adapter="ardupilot")
+
+
+def test_key_file_of_dev_zero_is_refused_without_reading_it_all() -> None:
+    with pytest.raises(ValueError, match="longer than a key"):
+        validate_vehicle_config(VehicleConfig(signing_key_file="/dev/zero"), "[drones.d1]")
