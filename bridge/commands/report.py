@@ -26,6 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="wire frame of a JSONL session (default: unity; a recording says its own)",
     )
     p.add_argument("--config", metavar="FILE.toml", help="bridge config whose [pipeline] table a JSONL session is run with")
+    p.add_argument("--truth-scene", metavar="NAME", default=None,
+                   help="a simulated session's scene (as `headset-sim --scene`, e.g. demo): draw each defect's true "
+                        "outline next to the estimate")  # fmt: skip
+    p.add_argument("--wall-distance-m", type=float, default=None, metavar="M",
+                   help="with --truth-scene: the inspector's distance from the wall (default: the demo's, 3.5)")
     p.add_argument("--quiet", action="store_true", help="no progress messages")
     p.set_defaults(run=run)
 
@@ -34,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bridge.commands.replay import input_error, load_pipeline_settings, require_mcap
-    from bridge.reporting import SessionError, load_session, write_report
+    from bridge.reporting import SessionError, attach_truth, load_session, write_report
 
     err = sys.stderr
     started = time.perf_counter()
@@ -52,6 +57,12 @@ def run(args: argparse.Namespace) -> int:
         progress(f"loading {source}")
         session = load_session(source, args.headset, frame=args.frame or frame, pipeline_config=pipeline_config,
                                progress=progress)  # fmt: skip
+        if args.truth_scene is not None:
+            from sitl_fixtures.headset_sim import DEMO_WALL_DISTANCE_M, make_scene
+
+            scene = make_scene(args.truth_scene, args.wall_distance_m or DEMO_WALL_DISTANCE_M)
+            progress(f"true outlines of scene {args.truth_scene!r}: {attach_truth(session, scene)} of "
+                     f"{len(session.defects)} defect(s) paired")  # fmt: skip
     except (OSError, SessionError, ValueError) as e:  # ConfigError is a ValueError
         print(f"gaze-inspect report: {input_error(e, args.session)}", file=err)
         return 2

@@ -7,7 +7,7 @@ and the Markdown file with the figures.
 """
 
 from bridge.reporting.document import ReportFiles, render_figures, write_report
-from bridge.reporting.load import SessionError, load_session
+from bridge.reporting.load import SessionError, attach_truth, load_session
 from bridge.reporting.model import SessionData
 
-__all__ = ["ReportFiles", "SessionData", "SessionError", "load_session", "render_figures", "write_report"]
+__all__ = ["ReportFiles", "SessionData", "SessionError", "attach_truth", "load_session", "render_figures", "write_report"]

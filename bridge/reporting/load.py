@@ -402,3 +402,25 @@ def capture_gsd_mm_per_px(defect: DefectRecord, capture: CaptureRecord, camera: 
         return None
     d = sum((a - b) ** 2 for a, b in zip(capture.position_ned_m, defect.centre_ned_m)) ** 0.5
     return gsd_mm_per_px(d, camera)
+
+
+def attach_truth(session: SessionData, scene: Any, margin_m: float | None = None) -> int:
+    """Give each defect the true outline (H) of the scene's defect it belongs to, as the demo
+    pairs them (centre within ``margin_m`` of the true outline's circle, the nearest); for
+    simulated sessions, whose scene is known. The number of defects paired."""
+    import numpy as np
+
+    from bridge.demo import MATCH_MARGIN_M
+
+    margin = MATCH_MARGIN_M if margin_m is None else margin_m
+    truths = list(scene.defects)
+    paired = 0
+    for d in session.defects:
+        if not truths:
+            break
+        gaps = [float(np.linalg.norm(np.asarray(d.centre_h) - t.centre_m)) - float(t.radius_m) for t in truths]
+        nearest = int(np.argmin(gaps))
+        if gaps[nearest] <= margin:
+            d.true_outline_h = [tuple(map(float, p)) for p in truths[nearest].outline_m]
+            paired += 1
+    return paired

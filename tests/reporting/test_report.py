@@ -138,3 +138,47 @@ def test_session_metadata_carries_the_envelope():
     meta = session_metadata(config)
     drone = config.drones[0]
     assert json.loads(meta[f"envelope.{drone.id}"])["inspector_keepout_m"] == drone.envelope.inspector_keepout_m
+
+
+def test_true_outlines_pair_with_the_estimates_near_them(session):
+    from types import SimpleNamespace
+
+    from bridge.reporting import attach_truth
+    from sitl_fixtures.scenes import demo_scene
+
+    scene = demo_scene()  # the scene the recorded inspector searched (tests/reporting/helpers.py)
+    try:
+        assert attach_truth(session, scene) == len(session.defects)
+        for d in session.defects:
+            outline = np.asarray(d.true_outline_h)
+            truth = min(scene.defects, key=lambda t: float(np.linalg.norm(t.centre_m - np.asarray(d.centre_h))))
+            assert outline == pytest.approx(truth.outline_m)
+        # a true defect 5 m away pairs with nothing
+        far = SimpleNamespace(defects=[SimpleNamespace(centre_m=np.array([5.0, 0.0, 1.5]), radius_m=0.2,
+                                                       outline_m=np.zeros((3, 3)))])  # fmt: skip
+        for d in session.defects:
+            d.true_outline_h = None
+        assert attach_truth(session, far) == 0 and all(d.true_outline_h is None for d in session.defects)
+    finally:
+        for d in session.defects:
+            d.true_outline_h = None
+
+
+def test_report_unknown_truth_scene_is_one_line_and_exit_2(recorded_session, tmp_path, capsys):
+    from bridge.cli import main
+
+    assert main(["report", str(recorded_session["path"]), "--out", str(tmp_path / "r"), "--truth-scene", "nope",
+                 "--quiet"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("gaze-inspect report: ") and "nope" in err[0]
+
+
+def test_report_of_a_missing_or_non_mcap_file_is_one_line_and_exit_2(tmp_path, capsys):
+    from bridge.cli import main
+
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not mcap")
+    for path in (bad, tmp_path / "missing.mcap"):
+        assert main(["report", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+        err = capsys.readouterr().err.splitlines()
+        assert len(err) == 1 and str(path) in err[0]
