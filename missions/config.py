@@ -122,10 +122,15 @@ class MissionConfig:
     gimbal_pitch_max_deg: float = 90.0
     camera_offset_m: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))  # camera from vehicle centre, body FRD
     # PX4's return to launch climbs to RTL_RETURN_ALT (60 m by default: above most envelopes),
-    # flies home and descends. Set, the mission writes this to RTL_RETURN_ALT and
-    # RTL_DESCEND_ALT before the first flight and reads it back; either way it refuses to fly
-    # when PX4's RTL from the take-off or any target would leave the envelope.
+    # flies home and descends. Before the first flight the mission writes this (None: the
+    # transit altitude) to RTL_RETURN_ALT and RTL_DESCEND_ALT and reads it back, and it refuses
+    # to fly when PX4's RTL from the take-off or any target would leave the envelope.
     rtl_return_alt_m: float | None = None
+
+    @property
+    def rtl_altitude_m(self) -> float:
+        """What the mission gives PX4 as RTL_RETURN_ALT."""
+        return self.transit_altitude_m if self.rtl_return_alt_m is None else self.rtl_return_alt_m
 
     def __post_init__(self) -> None:
         positive = ("tick_hz", "pos_tol_m", "yaw_tol_deg", "gimbal_tol_deg", "capture_timeout_s", "transit_altitude_m")

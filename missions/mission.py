@@ -173,6 +173,8 @@ class Mission:
         self._home_ned_m: Ned | None = None  # PX4's HOME_POSITION
         self._rtl_return_alt_m: float | None = None  # PX4's RTL_RETURN_ALT as read back (None: not yet)
         self._autopilot_ready_boot: int | None = None  # the boot whose RTL and geofence were set and checked
+        self._autopilot_tried_s = -math.inf
+        self._autopilot_last_problems: list[str] = []
 
     # ------------------------------------------------------------------ public API
 
@@ -594,6 +596,10 @@ class Mission:
         against it as they come)."""
         if self._autopilot_ready_boot == vs.boot_count or vs.home_ned_m is None:
             return []
+        now = self._clock()
+        if now - self._autopilot_tried_s < _RTL_RETRY_S:
+            return self._autopilot_last_problems
+        self._autopilot_tried_s = now
         cfg, env = self.config, self.envelope.config
         problems: list[str] = []
 
@@ -602,9 +608,8 @@ class Mission:
             if not result.accepted:
                 problems.append(f"{name} = {value:g} was not taken: {result.result} {result.detail}".strip())
 
-        if cfg.rtl_return_alt_m is not None:
-            set_param("RTL_RETURN_ALT", cfg.rtl_return_alt_m)
-            set_param("RTL_DESCEND_ALT", cfg.rtl_return_alt_m)
+        set_param("RTL_RETURN_ALT", cfg.rtl_altitude_m)
+        set_param("RTL_DESCEND_ALT", cfg.rtl_altitude_m)
         if env.autopilot_geofence:
             result = self._read("geofence", self.vehicle.upload_geofence(self.envelope.autopilot_fence_ne_m()))
             if not result.accepted:
@@ -626,6 +631,7 @@ class Mission:
             self._autopilot_ready_boot = vs.boot_count
             fence = f"; geofence {env.geofence_action} on leaving the envelope + {env.autopilot_fence_margin_m:g} m" if env.autopilot_geofence else ""
             self._set_state(self._state, f"autopilot set up: RTL_RETURN_ALT {rtl_alt:g} m above home{fence}")
+        self._autopilot_last_problems = problems
         return problems
 
     def _tick_arming(self, now: float, vs: VehicleState, dt: float) -> None:

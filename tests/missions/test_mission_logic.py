@@ -43,7 +43,7 @@ class Rig:
         self.vehicle = ScriptedVehicle(self.clock)
         self.events: list[MissionEvent] = []
         self.journal = Journal(str(tmp_path / "journal.sqlite3"))
-        cfg = dict(transit_altitude_m=4.0, approach_distance_m=1.5, offboard_warmup_s=1.0, dwell_s=0.5, rtl_return_alt_m=4.0)
+        cfg = dict(transit_altitude_m=4.0, approach_distance_m=1.5, offboard_warmup_s=1.0, dwell_s=0.5)
         cfg.update(config)
         self.envelope = SafetyEnvelope(ENVELOPE)
         self.mission = Mission(self.vehicle, MissionConfig(**cfg), Registration(), self.envelope, self.journal,
@@ -536,14 +536,16 @@ def test_an_inspector_on_the_approach_gets_a_straight_descent_instead(tmp_path):
 
 
 def test_px4s_default_rtl_altitude_above_the_envelope_keeps_the_drone_on_the_ground(tmp_path):
-    """PX4 returns at RTL_RETURN_ALT = 60 m by default, above this envelope's 8 m: without
-    [mission] rtl_return_alt_m the mission does not arm, and says what to set."""
-    rig = Rig(tmp_path, rtl_return_alt_m=None)
+    """PX4 returns at RTL_RETURN_ALT = 60 m by default, above this envelope's 8 m: when the
+    autopilot does not take the mission's value the mission does not arm, and says why."""
+    rig = Rig(tmp_path)
+    rig.vehicle.set_param = lambda name, value: CommandResult("param", False, "DENIED", "locked")
     assert rig.mission.submit(wall_target(0)).accepted
     rig.mission.start(run_thread=False)
     rig.run(2)
     assert rig.mission.state == "PREFLIGHT" and "arm" not in rig.vehicle.names()
-    assert "RTL_RETURN_ALT 60.0 m" in rig.warnings() and "set [mission] rtl_return_alt_m" in rig.warnings()
+    assert "RTL_RETURN_ALT = 4 was not taken: DENIED locked" in rig.warnings()
+    assert "RTL_RETURN_ALT 60.0 m" in rig.warnings() and "outside the band" in rig.warnings()
 
 
 def test_rtl_and_geofence_are_written_and_read_back_before_the_first_flight(tmp_path):
@@ -552,7 +554,7 @@ def test_rtl_and_geofence_are_written_and_read_back_before_the_first_flight(tmp_
     rig.mission.start(run_thread=False)
     rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
     v = rig.vehicle
-    assert v.params["RTL_RETURN_ALT"] == 4.0 and v.params["RTL_DESCEND_ALT"] == 4.0
+    assert v.params["RTL_RETURN_ALT"] == 4.0 and v.params["RTL_DESCEND_ALT"] == 4.0  # the transit altitude
     assert v.params["GF_MAX_VER_DIST"] == ENVELOPE.max_height_m + ENVELOPE.autopilot_fence_margin_m
     assert v.params["GF_ACTION"] == 2.0  # Hold
     assert v.geofence == [(-12.0, -12.0), (14.0, -12.0), (14.0, 12.0), (-12.0, 12.0)]  # the box + 2 m
