@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=int, default=4, metavar="N", help="samples per payload (default: 4)")
     p.add_argument("--full-search", action="store_true", help="search the whole wall instead of stopping once every defect was inspected")
     p.add_argument("--open-loop", action="store_true", help="do not watch the MR drone (by default the inspector keeps tracing until it is placed)")
+    p.add_argument("--no-confirm", action="store_true", help="do not confirm placed MR drones (by default the inspector confirms each one on the command key; confirm with `gaze-inspect operator` instead)")
+    p.add_argument("--wall-distance-m", type=float, default=None, metavar="M", help="how far the inspector stands from the demo wall (default: 3.5)")
     p.add_argument("--save", metavar="SESSION.jsonl", help="also write the session, one sample a line")
     p.set_defaults(run=run)
 
@@ -44,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     config = HeadsetSimConfig(
         headset_id=args.id, scene=args.scene, seed=args.seed, inspector=args.inspector, frame=args.frame,
         speed=args.speed, batch_samples=args.batch, stop_when_found=not args.full_search, feedback=not args.open_loop, save_path=args.save,
+        confirm=not args.no_confirm, **({} if args.wall_distance_m is None else {"wall_distance_m": args.wall_distance_m}),
     )  # fmt: skip
     try:
         settings, prefix = settings_from_arguments(args)
