@@ -380,35 +380,23 @@ def _drone(r: _Reader, t: Any, i: int) -> DroneSettings:
 
 
 def check_runnable(config: BridgeConfig) -> None:
-    """What ``run`` checks before anything opens: each drone's signing key, serial device and
-    journal, and the vehicle adapter's own checks. A ConfigError names the drone and setting."""
-    for d in config.drones:
-        where = f"{config.source}: [drones.{d.id}]"
-        if d.require_signing and d.signing_key_file is None:
-            raise ConfigError(f"{where} require_signing: needs signing_key_file (make one with gaze-inspect keygen)")
-        if d.signing_key_file is not None:
-            if d.adapter == "mavsdk":
-                raise ConfigError(f"{where} signing_key_file: MAVLink 2 signing needs adapter = \"pymavlink\" (MAVSDK has no signing API)")
-            from missions.adapters import load_signing_key
+    """What ``run`` checks before anything opens, beyond the file's own checks: each drone's
+    vehicle settings as its adapter will use them (``missions.adapters.validate_vehicle_config``:
+    ids, URL and serial device, signing key file, ``require_signing``, MAVSDK cannot sign) and its
+    journal. A ConfigError names the drone and setting (``[drones.d1] signing_key_file ...``).
+    Not done by ``load_config``: monitors and operators read the same file on machines without
+    the drone's devices and keys."""
+    from missions.adapters import validate_vehicle_config
 
-            try:
-                load_signing_key(d.signing_key_file)
-            except (OSError, ValueError) as e:
-                raise ConfigError(f"{where} signing_key_file: {getattr(e, 'strerror', None) or e} ({d.signing_key_file})") from e
-        device = serial_device(d.url)
-        if device is not None and not os.path.exists(device):
-            raise ConfigError(f"{where} url: serial device {device} does not exist")
-        problem = _journal_problem(Path(d.journal_file()))
-        if problem:
-            raise ConfigError(f"{where} journal: {problem}")
+    for d in config.drones:
+        where = f"[drones.{d.id}]"
         try:
-            from missions.adapters import validate_vehicle_config  # type: ignore[attr-defined]
-        except ImportError:  # the adapters' own checks, where that version has them
-            continue
-        try:
-            validate_vehicle_config(d.vehicle_config(), f"[drones.{d.id}]")
+            validate_vehicle_config(d.vehicle_config(), where, d.adapter)
         except ValueError as e:
             raise ConfigError(f"{config.source}: {e}") from e
+        problem = _journal_problem(Path(d.journal_file()))
+        if problem:
+            raise ConfigError(f"{config.source}: {where} journal: {problem}")
 
 
 _SQLITE_HEADER = b"SQLite format 3\x00"
@@ -448,8 +436,9 @@ _URL_EXAMPLES = "udpin://0.0.0.0:14540, tcp://host:5760 or serial:///dev/ttyACM0
 
 
 def check_mavlink_url(url: str) -> str:
-    """``url`` when it is a MAVLink URL the adapters open (scheme, host, port 1-65535, or a
-    serial device path and baud); ValueError saying what is wrong otherwise."""
+    """``url`` when it reads as a MAVLink URL (scheme, host, port 1-65535, or a serial device
+    path and baud); ValueError saying what is wrong otherwise. Syntax only, no I/O: whether the
+    serial device exists is ``check_runnable``'s (the adapters' own check)."""
     scheme, sep, rest = url.partition("://")
     scheme = scheme.lower()
     if not sep or (scheme not in MAVLINK_NETWORK_SCHEMES and scheme != "serial"):
@@ -470,15 +459,6 @@ def check_mavlink_url(url: str) -> str:
     if not parts.hostname or port is None or port == 0 or parts.path not in ("", "/") or parts.query:
         raise ValueError(f"expected host:port (port 1-65535) as in {_URL_EXAMPLES}, got {url!r}")
     return url
-
-
-def serial_device(url: str) -> str | None:
-    """The device path of a ``serial://`` URL, else None."""
-    scheme, _, rest = url.partition("://")
-    if scheme.lower() != "serial":
-        return None
-    device, _, baud = rest.rpartition(":")
-    return device if device and baud.isdigit() else rest
 
 
 def _unique(r: _Reader, ids: list[str], table: str) -> None:

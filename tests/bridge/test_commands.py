@@ -169,12 +169,12 @@ def test_run_refuses_unusable_drone_settings_before_anything_opens(tmp_path):
     key.write_text("ab" * 32 + "\n")
     key.chmod(0o600)
     cases = [
-        ("signing_key_file = 'missing.key'\n", [], "[drones.d1] signing_key_file: No such file"),
-        ("signing_key_file = 'short.key'\n", [], "[drones.d1] signing_key_file: signing key file"),
-        ("require_signing = true\n", [], "[drones.d1] require_signing: needs signing_key_file"),
+        ("signing_key_file = 'missing.key'\n", [], "No such file or directory"),
+        ("signing_key_file = 'short.key'\n", [], "must hold 64 hex characters or 32 raw bytes"),
+        ("require_signing = true\n", [], "[drones.d1] require_signing = True: needs signing_key_file"),
         ("system_id = 300\n", [], "[drones.d1] key 'system_id': expected an integer from 1 to 255"),
         ("url = 'http://127.0.0.1:14540'\n", [], "[drones.d1] key 'url'"),
-        ("signing_key_file = 'd1.key'\n", ["--adapter", "mavsdk"], "[drones.d1] signing_key_file: MAVLink 2 signing needs"),
+        ("signing_key_file = 'd1.key'\n", ["--adapter", "mavsdk"], "[drones.d1] adapter = 'mavsdk': MAVSDK 4.1 cannot sign"),
     ]
     (tmp_path / "short.key").write_text("abcd\n")
     for extra, argv, expected in cases:

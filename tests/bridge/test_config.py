@@ -155,13 +155,13 @@ def _drone_file(tmp_path: Path, extra: str) -> BridgeConfig:
 @pytest.mark.parametrize(
     ("extra", "key_bytes", "expected"),
     [
-        ("signing_key_file = 'none.key'\n", None, "[drones.d1] signing_key_file: No such file"),
-        ("signing_key_file = 'k.key'\n", b"", "[drones.d1] signing_key_file: signing key file"),
-        ("signing_key_file = 'k.key'\n", b"abcd\n", "[drones.d1] signing_key_file: signing key file"),
-        ("signing_key_file = 'k.key'\n", b"zz" * 32 + b"\n", "[drones.d1] signing_key_file: signing key file"),
-        ("require_signing = true\n", None, "[drones.d1] require_signing: needs signing_key_file"),
-        ("adapter = 'mavsdk'\nsigning_key_file = 'k.key'\n", b"ab" * 32, "[drones.d1] signing_key_file: MAVLink 2 signing needs"),
-        ("url = 'serial:///dev/nonexistent-tty:57600'\n", None, "[drones.d1] url: serial device /dev/nonexistent-tty does not exist"),
+        ("signing_key_file = 'none.key'\n", None, "No such file"),
+        ("signing_key_file = 'k.key'\n", b"", "must hold 64 hex characters or 32 raw bytes"),
+        ("signing_key_file = 'k.key'\n", b"abcd\n", "must hold 64 hex characters or 32 raw bytes"),
+        ("signing_key_file = 'k.key'\n", b"zz" * 32 + b"\n", "must hold 64 hex characters or 32 raw bytes"),
+        ("require_signing = true\n", None, "[drones.d1] require_signing = True: needs signing_key_file"),
+        ("adapter = 'mavsdk'\nsigning_key_file = 'k.key'\n", b"ab" * 32, "[drones.d1] adapter = 'mavsdk': MAVSDK 4.1 cannot sign"),
+        ("url = 'serial:///dev/nonexistent-tty:57600'\n", None, "[drones.d1] url = 'serial:///dev/nonexistent-tty:57600': serial device"),
     ],
 )
 def test_files_a_drone_needs_are_checked_before_anything_opens(tmp_path, extra, key_bytes, expected):
@@ -173,6 +173,8 @@ def test_files_a_drone_needs_are_checked_before_anything_opens(tmp_path, extra, 
     with pytest.raises(ConfigError) as e:
         check_runnable(config)
     assert expected in str(e.value)
+    if "signing_key_file = 'k" in extra and "mavsdk" not in extra or "none.key" in extra:
+        assert "[drones.d1] signing_key_file = " in str(e.value)
 
 
 def test_an_unusable_journal_is_a_config_error(tmp_path):
