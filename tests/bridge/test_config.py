@@ -38,7 +38,7 @@ def test_example_files_load():
     assert field.zenoh.connect and field.drones and field.headsets
     assert dict(field.zenoh.raw)  # the TLS/auth pass-through is shown
     demo = load_config(DEMO)
-    assert demo.confirmation == "auto"
+    assert demo.confirmation == "operator"
 
 
 def test_full_file(tmp_path):

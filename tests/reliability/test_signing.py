@@ -133,7 +133,7 @@ def test_strangers_cannot_arm_or_move_and_the_bridge_flies_signed(signed_setup):
     attack(unsigned, 1.0)
     attack(wrong, 1.0)
     s = px4.state()
-    assert not s.armed and s.landed and math.dist(s.position_ned_m, (0, 0, 0)) < 0.01 and s.mode == "HOLD"
+    assert not s.armed and s.landed and math.dist(s.position_ned_m, s.home_ned_m) < 0.01 and s.mode == "HOLD"
     assert s.rejected_unsigned - rejected_before >= 2 * 4 * 11  # two strangers, 4 rounds of 11 frames a second
     assert not [c for c in px4.record.commands() if c.src_system in (66, 67)]
 
@@ -146,7 +146,7 @@ def test_strangers_cannot_arm_or_move_and_the_bridge_flies_signed(signed_setup):
     wait_for(lambda: mission.status()["counts"]["done"] == 1, timeout_s=40)
     (shot,) = px4.record.captures()
     planned = runtime.drones["d1"].journal.captures()[0]["pose"]
-    assert math.dist(shot.position_ned_m, planned["position_ned_m"]) < 0.05
+    assert math.dist(shot.estimate_ned_m, planned["position_ned_m"]) < 0.05  # where PX4 said it was (the fake models its estimate error)
     assert all(m.mode != "LAND" for m in [px4.state()])
     assert not [c for c in px4.record.commands() if c.src_system in (66, 67)]
     ours = [m for m in px4.record.messages(direction="in") if m.src_system == BRIDGE_SYSID]
@@ -184,13 +184,15 @@ def test_forged_far_future_timestamps_do_not_lock_the_bridge_out(signed_setup):
             attacker.sendto(_forged(i), ("127.0.0.1", int(bridge_port)))
             if i % 16 == 15:
                 time.sleep(0.005)
-    wait_for(lambda: vehicle.signature_rejects >= 256, timeout_s=3)
+    # refused by the signature check, or before it: from an address other than the autopilot's
+    wait_for(lambda: vehicle.signature_rejects + vehicle.foreign_datagrams >= 256, timeout_s=3)
     forged_at = time.monotonic()
     wait_for(lambda: vehicle.state().heartbeat_age_s < time.monotonic() - forged_at, timeout_s=3)  # genuine heartbeats still heard
     mission = runtime.drones["d1"].mission
     assert mission.submit(rig.wall_target("hl2-1", 1, 1.0, 2.5)).accepted
     wait_for(lambda: mission.status()["counts"]["done"] == 1, timeout_s=45)
-    print(f"\nforged frames refused by the bridge: {vehicle.signature_rejects}; target flown and photographed afterwards")
+    print(f"\nforged frames refused by the bridge: {vehicle.signature_rejects} by signature, {vehicle.foreign_datagrams} "
+          "by source address; target flown and photographed afterwards")  # fmt: skip
 
 
 def test_an_unsigned_impostor_autopilot_is_not_believed(tmp_path, key_file):
