@@ -56,6 +56,7 @@ class DemoOptions:
     out_dir: str | None = None  # session JSONL and mission journal go here (else a temp dir)
     camera: str = "trigger"
     record: str | None = None  # MCAP file recording everything on the network (bridge.recording)
+    foxglove: str | None = None  # [HOST:]PORT of a live Foxglove WebSocket view (bridge.foxglove)
 
 
 @dataclass
@@ -254,7 +255,7 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
         sink(f"{time.monotonic() - started:7.1f} s  {line}")
 
     px4 = FakePX4(FakePX4Config(listen="udp://127.0.0.1:0", camera=options.camera)).start()
-    runtime = monitor_transport = headset_transport = sim = recorder = None
+    runtime = monitor_transport = headset_transport = sim = recorder = live = None
     collector = Collector()
     try:
         port = free_tcp_port()
@@ -265,6 +266,11 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
             from bridge.recording import record_runtime
 
             recorder = record_runtime(runtime, options.record)
+        if options.foxglove:
+            from bridge.foxglove import serve_runtime
+
+            live = serve_runtime(runtime, options.foxglove)
+            say(f"Foxglove live view on {live.url} (Foxglove: Open connection > Foxglove WebSocket)")
         runtime.start()
         monitor_transport = Transport.open(loopback_settings(connect_ports=[port]))
         formatter = LineFormatter(attention_every_s=math.inf, telemetry_every_s=10.0)
@@ -307,6 +313,8 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
             runtime.stop()
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
         px4.stop()
         if tmp is not None:
             tmp.cleanup()

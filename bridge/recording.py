@@ -5,17 +5,23 @@ runtime's own, or a separate one connected to it) and writes each sample as it a
 recording holds exactly what was on the network: gaze in, every pipeline event out, mission
 states with vehicle telemetry, captures and commands. MCAP is robotics' standard log container
 (Foxglove, the ``mcap`` CLI): one channel per key expression (topic = the key), message
-encoding ``json``, a JSON Schema per channel kind (``bridge.recording_schemas``).
+encoding ``json``, a JSON Schema per channel kind (``bridge.recording_schemas``). Next to them,
+the same samples as Foxglove's well-known schemas (``bridge.foxglove``: ``/tf``, ``/scene``,
+``/drone/<id>/track`` ..., ``/log``; protobuf, the schemas of ``foxglove-sdk``), so Foxglove's 3D,
+map and log panels work on the file as they do live.
 
 Times: ``log_time`` and ``publish_time`` are the wall clock at receipt in ns since the Unix
 epoch, made non-decreasing so that log-time order is arrival order; the gaze stream time stays
 in the payload (``t``). Payloads are stored byte for byte, malformed ones included, so a replay
-sees what the bridge saw. The writer thread flushes a chunk every ``flush_interval_s`` so a
+sees what the bridge saw; gaze payloads only get an object around them (``wrap_gaze``:
+``{"samples": <the batch>}``), since Foxglove's message paths do not take a top-level array,
+and the readers take it off again (``unwrap_gaze``) to give back the exact bytes. The writer thread flushes a chunk every ``flush_interval_s`` so a
 killed process loses at most that much; the readers below stop cleanly at a truncated end.
 """
 
 from __future__ import annotations
 
+import base64
 import json
 import logging
 import queue
@@ -37,14 +43,42 @@ MESSAGE_ENCODING = "json"
 PROFILE = ""  # no ROS profile: plain JSON channels
 SESSION_METADATA = "gazeinspect.session"  # MCAP metadata record: prefix, start time, caller's fields
 EVENT_STREAMS = ("fixation", "attention", "mr_drone", "defect")
+GAZE_WRAPPING = "samples/1"  # channel metadata "gaze_wrapping" of a gaze channel whose payloads are wrapped
 _STOP = object()
+_BATCH_HEAD, _SINGLE_HEAD, _SINGLE_TAIL = b'{"samples":', b'{"samples":[', b'],"single":true}'
+_MALFORMED_HEAD = b'{"malformed":'
+
+
+def wrap_gaze(payload: bytes) -> bytes:
+    """A gaze payload as a JSON object that holds its exact bytes: a batch ``[...]`` becomes
+    ``{"samples":[...]}``, one sample ``{...}`` becomes ``{"samples":[{...}],"single":true}``, and
+    anything else (not JSON, not an array or object) ``{"malformed":"<base64>","samples":[]}``."""
+    try:
+        doc = json.loads(payload)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        doc = None
+    if isinstance(doc, list):
+        return _BATCH_HEAD + payload + b"}"
+    if isinstance(doc, dict):
+        return _SINGLE_HEAD + payload + _SINGLE_TAIL
+    return _MALFORMED_HEAD + json.dumps(base64.b64encode(payload).decode()).encode() + b',"samples":[]}'
+
+
+def unwrap_gaze(data: bytes) -> bytes:
+    """The payload bytes ``wrap_gaze`` was given."""
+    if data.startswith(_MALFORMED_HEAD):
+        return base64.b64decode(json.loads(data)["malformed"])
+    if data.startswith(_SINGLE_HEAD) and data.endswith(_SINGLE_TAIL):
+        return data[len(_SINGLE_HEAD) : -len(_SINGLE_TAIL)]
+    return data[len(_BATCH_HEAD) : -1]
 
 
 @dataclass(slots=True)
 class RecordingStats:
-    """What a recorder wrote: messages per key, and payloads dropped after close."""
+    """What a recorder wrote: payloads per key, Foxglove messages per topic, payloads dropped after close."""
 
     messages: Counter = field(default_factory=Counter)
+    foxglove: Counter = field(default_factory=Counter)
     dropped_after_close: int = 0
 
     @property
@@ -57,6 +91,7 @@ class SessionRecorder:
 
     ``metadata`` (string values) is stored in the file's session metadata record next to the
     prefix, e.g. each headset's wire frame and the pipeline configuration a replay should use.
+    ``foxglove`` adds the Foxglove channels (``bridge.foxglove``) drawn from the same samples.
     Use as a context manager or call ``close()``; the file is complete only after ``close()``.
     """
 
@@ -68,6 +103,7 @@ class SessionRecorder:
         *,
         metadata: Mapping[str, str] | None = None,
         flush_interval_s: float = 2.0,
+        foxglove: bool = True,
     ) -> None:
         from mcap.writer import CompressionType, Writer
 
@@ -87,6 +123,9 @@ class SessionRecorder:
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._sequence: Counter = Counter()
+        from bridge.foxglove import FoxgloveScene, SceneSettings
+
+        self._scene = FoxgloveScene(SceneSettings.from_metadata(info)) if foxglove else None
         self._thread = threading.Thread(target=self._write_loop, name="mcap-recorder", daemon=True)
         self._thread.start()
         self._subscriber = session.declare_subscriber(self.keys.everything, self._on_sample)
@@ -114,15 +153,36 @@ class SessionRecorder:
         if channel_id is None:
             info = self.keys.parse(key)
             kind = STREAM_KIND.get(info.stream) if info is not None and info.stream else None
-            schema_id = 0  # MCAP: no schema (keys under the prefix that are not SPEC 10 streams)
+            schema_id = 0  # MCAP: no schema (keys under the prefix that are none of our streams)
             if kind is not None:
                 schema_id = self._schema_ids.get(kind, 0)
                 if not schema_id:
                     schema_id = self._writer.register_schema(schema_name(kind), SCHEMA_ENCODING, schema_bytes(kind))
                     self._schema_ids[kind] = schema_id
-            channel_id = self._writer.register_channel(key, MESSAGE_ENCODING, schema_id, {"kind": kind or "other"})
+            meta = {"kind": kind or "other"}
+            if kind == "gaze":
+                meta["gaze_wrapping"] = GAZE_WRAPPING
+            channel_id = self._writer.register_channel(key, MESSAGE_ENCODING, schema_id, meta)
             self._channel_ids[key] = channel_id
         return channel_id
+
+    def _foxglove_channel_id(self, topic: str, message: Any) -> int:
+        """The channel of a Foxglove topic, its schema the SDK's (``get_schema()``: protobuf)."""
+        channel_id = self._channel_ids.get(topic)
+        if channel_id is None:
+            schema = message.get_schema()
+            schema_id = self._schema_ids.get(schema.name)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(schema.name, schema.encoding, bytes(schema.data))
+                self._schema_ids[schema.name] = schema_id
+            channel_id = self._writer.register_channel(topic, schema.encoding, schema_id, {"kind": "foxglove"})
+            self._channel_ids[topic] = channel_id
+        return channel_id
+
+    def _add(self, channel_id: int, topic: str, now_ns: int, data: bytes, counts: Counter) -> None:
+        self._sequence[topic] += 1
+        self._writer.add_message(channel_id, now_ns, data, now_ns, sequence=self._sequence[topic])
+        counts[topic] += 1
 
     def _write_loop(self) -> None:
         last_flush = time.monotonic()
@@ -137,9 +197,12 @@ class SessionRecorder:
             if item is not None:
                 key, payload, now_ns = item
                 channel_id = self._channel_id(key)
-                self._sequence[key] += 1
-                self._writer.add_message(channel_id, now_ns, payload, now_ns, sequence=self._sequence[key])
-                self.stats.messages[key] += 1
+                info = self.keys.parse(key)
+                data = wrap_gaze(payload) if info is not None and info.stream == "gaze" else payload
+                self._add(channel_id, key, now_ns, data, self.stats.messages)
+                if self._scene is not None:
+                    for topic, message in self._scene.convert(key, payload, now_ns):
+                        self._add(self._foxglove_channel_id(topic, message), topic, now_ns, message.encode(), self.stats.foxglove)
                 unflushed += 1
             if unflushed and time.monotonic() - last_flush >= self._flush_interval_s:
                 self._writer.flush()
@@ -209,17 +272,27 @@ def _iter_messages(path: str | Path, state: dict[str, Any]) -> Iterator[Recorded
     from mcap.records import Channel, Message, Metadata
 
     topics: dict[int, str] = {}
+    wrapped: set[int] = set()
     for record in _records(path, state):
         if isinstance(record, Message):
-            yield RecordedMessage(topics[record.channel_id], record.log_time, record.sequence, bytes(record.data))
+            topic = topics.get(record.channel_id)
+            if topic is None:
+                continue  # a Foxglove channel: derived from the payloads, not one of them
+            data = bytes(record.data)
+            yield RecordedMessage(topic, record.log_time, record.sequence, unwrap_gaze(data) if record.channel_id in wrapped else data)
         elif isinstance(record, Channel):
+            if record.metadata.get("kind") == "foxglove":
+                continue
             topics[record.id] = record.topic
+            if record.metadata.get("gaze_wrapping") == GAZE_WRAPPING:
+                wrapped.add(record.id)
         elif isinstance(record, Metadata) and record.name == SESSION_METADATA:
             state["metadata"] = dict(record.metadata)
 
 
 def iter_recorded(path: str | Path) -> Iterator[RecordedMessage]:
-    """Every recorded message of ``path`` in arrival (file) order."""
+    """Every recorded payload of ``path`` in arrival (file) order, gaze unwrapped, without the
+    Foxglove channels (they are derived from these)."""
     yield from _iter_messages(path, {})
 
 
@@ -351,6 +424,18 @@ def session_metadata(config: Any) -> dict[str, str]:
         drone = config.drone_for(headset.id)
         if drone is not None:
             meta[f"drone.{headset.id}"] = drone
+    default_drone = config.drone_for("")  # the drone of a headset the config does not list
+    if default_drone is not None:
+        meta["default_drone"] = default_drone
+    from dataclasses import asdict
+
+    from missions.config import EnvelopeConfig
+    from missions.registration import Registration
+
+    for drone in config.drones:  # for the Foxglove views: where each headset and the envelope are
+        registration = drone.registration or Registration()
+        meta[f"registration.{drone.id}"] = json.dumps({"yaw_deg": registration.yaw_deg, "translation_m": registration.translation_m})
+        meta[f"envelope.{drone.id}"] = json.dumps(asdict(drone.envelope or EnvelopeConfig()))
     return meta
 
 

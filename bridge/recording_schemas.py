@@ -2,8 +2,8 @@
 
 An MCAP recording (``bridge.recording``) stores each Zenoh key as one channel with message
 encoding ``json`` and the schema of its kind, so Foxglove and the ``mcap`` CLI can show the
-fields. The schemas describe the versioned payloads of SPEC sections 3 and 10; they allow
-extra fields (a newer producer may add some) and only require what identifies a payload.
+fields and plot them. Every field has a type; the schemas allow extra fields (a newer producer
+may add some) and only require what identifies a payload.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ _NUMBER_OR_NULL: dict[str, Any] = {"type": ["number", "null"]}
 
 _GAZE_SAMPLE: dict[str, Any] = {
     "type": "object",
-    "description": "SPEC section 3: one eye-tracker sample, in the headset's wire frame",
+    "description": "One eye-tracker sample, in the headset's wire frame",
     "properties": {
         "v": {"const": 1},
         "t": {"type": "number", "description": "seconds, headset monotonic clock (stream time)"},
@@ -51,7 +51,7 @@ _MISSION_KINDS = ["state", "target", "capture", "telemetry", "warning"]
 
 _POSE: dict[str, Any] = {
     "type": "object",
-    "description": "The 5D camera pose of SPEC section 8",
+    "description": "The planned 5D camera pose (position, pan, tilt) in the wire frame",
     "properties": {
         "position": _VEC3, "pan_deg": {"type": "number"}, "tilt_deg": {"type": "number"},
         "view_direction": _VEC3, "standoff_m": {"type": "number"}, "standoff_unbounded_m": {"type": "number"},
@@ -60,14 +60,85 @@ _POSE: dict[str, Any] = {
     },
 }  # fmt: skip
 
+_NUMBER = {"type": ["number", "null"]}  # NaN (unknown) is recorded as null
+_STRING = {"type": ["string", "null"]}
+_INTEGER = {"type": ["integer", "null"]}
+_BOOL = {"type": ["boolean", "null"]}
+_MISSION_STATE = {"type": ["string", "null"], "description": "CONNECTING, PREFLIGHT, ARMING, TAKEOFF, HOLDING, "
+                  "TRANSIT, APPROACH, SETTLE, CAPTURE, RETURN, LANDING, LANDED, FAILED, ..."}
+_VEHICLE_TARGET: dict[str, Any] = {
+    "type": ["object", "null"],
+    "description": "Where the vehicle goes for one target, PX4 local NED (missions.target.VehicleTarget)",
+    "properties": {
+        "target_id": {"type": "string"}, "position_ned_m": _VEC3, "heading_deg": {"type": "number"},
+        "gimbal_pitch_deg": {"type": "number", "description": "positive up"},
+        "gimbal_yaw_deg": {"type": "number", "description": "relative to the heading"},
+        "camera_position_ned_m": _VEC3, "defect_centre_ned_m": _VEC3, "surface_normal_ned": _VEC3,
+        "inspector_ned_m": _VEC3_OR_NULL,
+    },
+}
+_GLOBAL_POSITION: dict[str, Any] = {
+    "type": ["object", "null"],
+    "description": "GLOBAL_POSITION_INT as last heard (null before the first)",
+    "properties": {"lat_deg": {"type": "number"}, "lon_deg": {"type": "number"},
+                   "alt_m": {"type": "number", "description": "AMSL"},
+                   "relative_alt_m": {"type": "number", "description": "above home"}},
+}
+_MISSION_DATA: dict[str, Any] = {
+    "type": "object",
+    "description": "The fields of each kind: state (state, previous, reason, target_id, offboard); target "
+    "(target_id or target_ids, revision, decision, reason, vehicle_target); telemetry (connected ... "
+    "global_position, state, target_id); warning (message, result, detail, state)",
+    "properties": {
+        "state": _MISSION_STATE, "previous": _MISSION_STATE, "reason": _STRING, "target_id": _STRING,
+        "offboard": _BOOL, "target_ids": {"type": "array", "items": {"type": "string"}},
+        "resume_unfinished": _STRING, "revision": _INTEGER,
+        "decision": {"type": ["string", "null"], "description": "accepted, rejected, active, requeued, done, failed, skipped, resumed"},
+        "vehicle_target": _VEHICLE_TARGET,
+        "connected": _BOOL, "heartbeat_age_s": _NUMBER, "armed": _BOOL, "flight_mode": _STRING, "landed": _BOOL,
+        "position_ned_m": _VEC3_OR_NULL, "yaw_deg": _NUMBER, "battery_fraction": _NUMBER,
+        "gimbal_pitch_deg": _NUMBER, "gimbal_yaw_deg": _NUMBER, "boot_count": _INTEGER,
+        "global_position": _GLOBAL_POSITION,
+        "message": _STRING, "result": _STRING, "detail": _STRING,
+    },
+}
+_CAPTURE_DATA: dict[str, Any] = {
+    "type": "object",
+    "properties": {
+        "target_id": {"type": "string"}, "headset_id": {"type": "string"}, "defect_id": {"type": "integer"},
+        "revision": {"type": "integer"}, "image_index": {"type": "integer"}, "file_url": {"type": "string"},
+        "tries": {"type": "integer"}, "planned": _VEHICLE_TARGET,
+        "pose": {
+            "type": "object",
+            "description": "The vehicle and gimbal when the photo was confirmed",
+            "properties": {
+                "position_ned_m": _VEC3_OR_NULL, "yaw_deg": _NUMBER, "gimbal_pitch_deg": _NUMBER, "gimbal_yaw_deg": _NUMBER,
+                "geotag_ned_m": _VEC3_OR_NULL,
+                "attitude_q": {"oneOf": [{"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4}, {"type": "null"}],
+                               "description": "camera orientation w, x, y, z"},
+                "time_boot_ms": _INTEGER,
+            },
+        },
+    },
+    "required": ["target_id", "image_index"],
+}
+
 SCHEMAS: dict[str, dict[str, Any]] = {
     "gaze": {
-        "description": "A gaze payload from a headset: one sample or a batch (JSON array)",
-        "oneOf": [_GAZE_SAMPLE, {"type": "array", "items": _GAZE_SAMPLE}],
+        "description": "A gaze payload from a headset as recorded: its samples (one, or the batch it sent) "
+        "under 'samples'; 'single' when it sent one object; a payload that was not JSON is kept "
+        "base64-encoded under 'malformed' (bridge.recording.wrap_gaze)",
+        "type": "object",
+        "properties": {
+            "samples": {"type": "array", "items": _GAZE_SAMPLE},
+            "single": {"const": True},
+            "malformed": {"type": "string", "contentEncoding": "base64"},
+        },
+        "required": ["samples"],
     },
     "attention": _event(
         "attention",
-        "Attention level and its metrics over the trailing window (SPEC section 5)",
+        "Attention level and its metrics over the trailing window",
         {
             "t": _STREAM_T, "frame": _FRAME, "level": _LEVEL, "previous_level": _LEVEL, "changed": {"type": "boolean"},
             "fr": {"type": "number", "description": "fixation rate, 0..1"},
@@ -79,7 +150,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     "fixation": _event(
         "fixation",
-        "A closed I-DT fixation (SPEC section 4)",
+        "A closed I-DT fixation",
         {
             "t": _STREAM_T, "frame": _FRAME, "index": {"type": "integer"}, "centre": _VEC3, "normal": _VEC3,
             "origin": _VEC3, "t_start": {"type": "number"}, "t_end": {"type": "number"},
@@ -88,7 +159,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     "mr_drone": _event(
         "mr_drone",
-        "What the headset shows of the MR drone (SPEC section 9)",
+        "What the headset shows of the MR drone",
         {
             "t": _STREAM_T, "frame": _FRAME, "state": {"enum": ["hidden", "following", "collecting", "placed"]},
             "position": _VEC3_OR_NULL, "pan_deg": _NUMBER_OR_NULL, "tilt_deg": _NUMBER_OR_NULL,
@@ -97,7 +168,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     "defect": _event(
         "defect",
-        "A defect estimate (SPEC section 7) with its planned camera pose (SPEC section 8)",
+        "A defect estimate with its planned camera pose",
         {
             "t": _STREAM_T, "frame": _FRAME, "is_update": {"type": "boolean"}, "defect_id": {"type": "integer"},
             "revision": {"type": "integer"}, "centre": _VEC3, "normal": _VEC3,
@@ -125,8 +196,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "v": {"const": 1},
             "kind": {"enum": _MISSION_KINDS},
             "t_wall_s": {"type": "number", "description": "wall clock, s since the Unix epoch"},
-            "data": {"type": "object", "description": "telemetry: position_ned_m, yaw_deg, flight_mode, ...; "
-                     "target: target_id, decision, reason, vehicle_target; state: state, previous, reason"},
+            "data": _MISSION_DATA,
         },
         "required": ["v", "kind", "data"],
     },
@@ -137,14 +207,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "v": {"const": 1},
             "kind": {"const": "capture"},
             "t_wall_s": {"type": "number", "description": "wall clock, s since the Unix epoch"},
-            "data": {"type": "object", "description": "target_id, headset_id, defect_id, revision, image_index, "
-                     "file_url, tries, planned (vehicle target, NED), pose (position_ned_m, yaw_deg, gimbal ...)"},
+            "data": _CAPTURE_DATA,
         },
         "required": ["v", "kind", "data"],
     },
 }  # fmt: skip
 
-# Which schema a stream of SPEC section 10 uses.
+# Which schema each stream uses.
 STREAM_KIND = {
     "gaze": "gaze",
     "attention": "attention",

@@ -278,6 +278,7 @@ class AdapterTelemetry:
     origin_ref: GeoReference | None = None  # GPS_GLOBAL_ORIGIN: the local frame's own origin
     home_ref: GeoReference | None = None  # HOME_POSITION, with home's local coordinates
     offboard_flight: bool = False  # OFFBOARD was seen while armed since the last arm
+    global_position: tuple[float, float, float, float] | None = None  # VehicleState.global_position
 
     def forget_boot(self) -> None:
         """Drop what belonged to the autopilot's previous boot (after a reboot is detected)."""
@@ -310,6 +311,7 @@ def vehicle_state(tm: AdapterTelemetry, now_s: float, link_timeout_s: float, boo
         gimbal_pitch_deg=tm.gimbal_pitch_deg,
         gimbal_yaw_deg=tm.gimbal_yaw_deg,
         boot_count=boot_count,
+        global_position=tm.global_position,
     )
 
 

@@ -637,6 +637,8 @@ class MavlinkVehicle:
             elif mtype == "GPS_GLOBAL_ORIGIN":
                 tm.origin_ref = GeoReference(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
             elif mtype == "GLOBAL_POSITION_INT":
+                if msg.lat or msg.lon:  # 0, 0: no fix yet
+                    tm.global_position = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3)
                 if tm.home_alt_m is None:
                     tm.home_alt_m = (msg.alt - msg.relative_alt) * 1e-3
             if from_autopilot and mtype in _BOOT_TIME_MESSAGES:

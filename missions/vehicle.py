@@ -50,6 +50,8 @@ class VehicleState:
     # PX4's home in local NED (HOME_POSITION x, y, z), None until heard. Heights are above
     # home (``home_z - z``): PX4's home is not at local z = 0 after time on the ground.
     home_ned_m: Ned | None = None
+    # GLOBAL_POSITION_INT as last heard: lat_deg, lon_deg, alt_m (AMSL), relative_alt_m; None before
+    global_position: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)

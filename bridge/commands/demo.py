@@ -26,7 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout-s", type=float, default=180.0, metavar="S", help="give up after this long (default: 180)")
     p.add_argument("--out", metavar="DIR", help="write the session (session.jsonl) and the mission journal (journal.sqlite3) here")
     p.add_argument("--verbose", action="store_true", help="also show the components' own log lines")
-    p.add_argument("--record", metavar="FILE.mcap", help="record the session (gaze, events, mission, telemetry, captures) to an MCAP file for replay/report")
+    p.add_argument("--record", metavar="FILE.mcap", help="record the session (gaze, events, mission, telemetry, captures, and Foxglove 3D/map/log channels) to an MCAP file for replay/report/Foxglove")
+    p.add_argument("--foxglove", metavar="[HOST:]PORT", help="serve a live Foxglove view (WebSocket; 3D scene, frames, track, map, log) here, e.g. 8765")
     p.set_defaults(run=run)
 
 
@@ -37,8 +38,16 @@ def run(args: argparse.Namespace) -> int:
     configure_logging("text", "info" if args.verbose else "warning")
     options = DemoOptions(
         adapter=args.adapter, seed=args.seed, speed=1.0 if args.realtime else args.speed,
-        timeout_s=args.timeout_s, out_dir=args.out, camera=args.camera, record=args.record,
+        timeout_s=args.timeout_s, out_dir=args.out, camera=args.camera, record=args.record, foxglove=args.foxglove,
     )  # fmt: skip
+    if args.foxglove:
+        from bridge.foxglove import parse_host_port
+
+        try:
+            parse_host_port(args.foxglove)
+        except ValueError as e:
+            print(f"gaze-inspect demo: {e}", file=sys.stderr)
+            return 2
 
     def sink(line: str) -> None:
         sys.stdout.write(line + "\n")
@@ -49,5 +58,9 @@ def run(args: argparse.Namespace) -> int:
     print(summary_table(result))
     for message in result.messages:
         print(message)
+    if args.record:
+        from pathlib import Path
+
+        print(f"recording: {Path(args.record).resolve()} (gaze-inspect report {args.record}; or open it in Foxglove)")
     print("demo OK: every defect was photographed" if result.success else "demo FAILED")
     return 0 if result.success else 1

@@ -13,6 +13,8 @@ from bridge.recording import (
     iter_recorded_events,
     iter_recorded_gaze,
     recording_info,
+    unwrap_gaze,
+    wrap_gaze,
 )
 from .helpers import DRONE, HEADSET, wait_for
 
@@ -47,8 +49,9 @@ def test_recording_holds_every_key_with_a_schema(recorded_session):
     with open(path, "rb") as f:  # what Foxglove / the mcap CLI see: summary, channels, schemas
         summary = make_reader(f).get_summary()
     assert summary is not None
-    channels = {c.topic: c for c in summary.channels.values()}
+    channels = {c.topic: c for c in summary.channels.values() if c.metadata.get("kind") != "foxglove"}
     assert set(channels) == set(info.messages)
+    assert {c.topic for c in summary.channels.values()} - set(channels) >= {"/tf", "/scene"}  # bridge.foxglove
     for topic, channel in channels.items():
         assert channel.message_encoding == "json"
         schema = summary.schemas[channel.schema_id]
@@ -70,14 +73,31 @@ def test_every_recorded_payload_fits_its_channel_schema(recorded_session):
         validators: dict[int, jsonschema.Draft202012Validator] = {}
         checked: dict[str, int] = {}
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if schema is None or (schema.name == "gazeinspect.gaze" and decode_gaze(message.data).rejected):
-                continue  # the deliberately malformed gaze payload is recorded as it came
+            if schema is None or schema.encoding != "jsonschema":
+                continue  # the Foxglove channels: tests/reporting/test_foxglove.py
             doc = json.loads(message.data)
+            if schema.name == "gazeinspect.gaze":
+                assert isinstance(doc, dict), "gaze is recorded as an object (Foxglove message paths)"
+                if decode_gaze(unwrap_gaze(message.data)).rejected:
+                    checked["malformed gaze"] = checked.get("malformed gaze", 0) + 1
+                    continue  # the deliberately malformed gaze payload is recorded as it came
             validator = validators.setdefault(schema.id, jsonschema.Draft202012Validator(json.loads(schema.data)))
             validator.validate(doc)
             kind = schema.name.split(".", 1)[1]
             checked[kind] = checked.get(kind, 0) + 1
-    assert {"gaze", "attention", "fixation", "mr_drone", "defect", "mission", "capture"} <= set(checked)
+    assert {"gaze", "attention", "fixation", "mr_drone", "defect", "mission", "capture", "malformed gaze"} <= set(checked)
+
+
+def test_gaze_wrapping_gives_back_the_exact_bytes():
+    """A batch, one sample and bytes that are not JSON all come back byte for byte, and each
+    wrapped form is a JSON object with a ``samples`` array."""
+    payloads = [b'[{"v":1,"t":0.5}, {"v":1,"t":0.6}] ', b'{"v": 1, "t": 2}', b"[]", b"not json \xff", b"42", b'"x"', b""]
+    for payload in payloads:
+        wrapped = wrap_gaze(payload)
+        doc = json.loads(wrapped)
+        assert isinstance(doc, dict) and isinstance(doc["samples"], list), payload
+        assert unwrap_gaze(wrapped) == payload
+    assert json.loads(wrap_gaze(b'{"v": 1}')) == {"samples": [{"v": 1}], "single": True}
 
 
 def test_replay_gives_exactly_the_recorded_events(recorded_session):

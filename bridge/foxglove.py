@@ -1,0 +1,575 @@
+"""Foxglove's well-known schemas from what crosses the Zenoh network: the 3D, map and log views.
+
+``FoxgloveScene`` is the pure part: (key, payload bytes, time) in, a list of ``(topic,
+foxglove message)`` out, with a little state (the latest drone pose, the vehicle track, the
+captures so far). The messages are ``foxglove.messages`` objects of the ``foxglove-sdk``
+package, so their schemas (protobuf) and encoding are the SDK's own. Two sinks take them:
+``bridge.recording`` writes them into a session recording next to the JSON channels, and
+``LiveFoxglove`` serves them with the SDK's WebSocket server (``--foxglove [HOST:]PORT``).
+
+Frames (``/tf``, FrameTransforms):
+
+- ``world``: x north, y west, z up, so Foxglove's 3D view is upright; the root.
+- ``ned``: PX4 local NED, the child of ``world`` rotated 180 deg about north.
+- ``drone/<id>``: the vehicle body (forward, right, down) at its position and yaw, in ``ned``.
+- ``drone/<id>/camera``: the gimbal (x along the optical axis) pitched and yawed on the body.
+- ``headset/<id>``: the pipeline frame H (x right, y down, z forward) of a headset, placed in
+  ``ned`` by its drone's registration. H is right-handed; a Unity (left-handed) or OpenXR
+  payload's vectors are converted to H point by point (``pipeline.frames.to_paper``) before they
+  are drawn, never through a mirrored transform, which no quaternion can express.
+
+Topics: ``/tf``; ``/scene`` (SceneUpdate: defect hulls with labels and normals, fixations, gaze
+rays, the MR drone, the planned camera frustum, the envelope box and the inspector keep-out);
+``/drone/<id>/track``, ``/drone/<id>/captures/planned`` and ``/drone/<id>/captures/actual``
+(PosesInFrame); ``/drone/<id>/fix`` (LocationFix, when the telemetry carries a global
+position); ``/log`` (Log: mission states, target decisions, warnings, defects, refused commands).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from bridge.keys import KeyInfo, Keys
+
+log = logging.getLogger(__name__)
+
+WORLD_FRAME = "world"
+NED_FRAME = "ned"
+TF_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
+LOG_TOPIC = "/log"
+GAZE_RAY_EVERY_S = 0.1  # stream time between two drawn gaze rays of one headset
+GAZE_RAY_LENGTH_M = 5.0  # a ray with no hit is drawn this long
+FIXATION_LIFETIME_S = 30.0
+TRACK_MAX_POSES = 600
+KEEPOUT_HEIGHT_M = 2.4  # drawn height of the keep-out cylinder: from 1.8 m below the eyes up
+_H_DOWN = np.array([0.0, 1.0, 0.0])
+
+# ---------------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True, slots=True)
+class SceneSettings:
+    """What the views need besides the payloads: frames, registrations, envelopes.
+
+    Built from the session metadata of a recording (``bridge.recording.session_metadata``), which
+    a live bridge computes from its configuration the same way, so both draw the same scene.
+    """
+
+    prefix: str = "gazeinspect"
+    default_frame: str = "unity"
+    frames: Mapping[str, str] = field(default_factory=dict)  # headset id -> wire frame
+    drone_of: Mapping[str, str] = field(default_factory=dict)  # headset id -> drone id
+    default_drone: str | None = None
+    registrations: Mapping[str, tuple[float, tuple[float, float, float]]] = field(default_factory=dict)
+    envelopes: Mapping[str, dict] = field(default_factory=dict)  # drone id -> EnvelopeConfig fields
+
+    @classmethod
+    def from_metadata(cls, meta: Mapping[str, str]) -> SceneSettings:
+        frames, drone_of, regs, envs = {}, {}, {}, {}
+        for k, v in meta.items():
+            head, _, ident = k.partition(".")
+            if head == "frame":
+                frames[ident] = v
+            elif head == "drone":
+                drone_of[ident] = v
+            elif head == "registration":
+                doc = json.loads(v)
+                regs[ident] = (float(doc["yaw_deg"]), tuple(float(x) for x in doc["translation_m"]))
+            elif head == "envelope":
+                envs[ident] = json.loads(v)
+        return cls(
+            prefix=meta.get("prefix", "gazeinspect"), default_frame=meta.get("default_frame", "unity"),
+            frames=frames, drone_of=drone_of, default_drone=meta.get("default_drone") or None,
+            registrations=regs, envelopes=envs,
+        )  # fmt: skip
+
+    def frame_of(self, headset_id: str) -> str:
+        return self.frames.get(headset_id, self.default_frame)
+
+    def drone_for(self, headset_id: str) -> str | None:
+        return self.drone_of.get(headset_id, self.default_drone)
+
+
+# ---------------------------------------------------------------------------- geometry
+
+
+def _fg():
+    """``foxglove.messages``, imported on first use (the CLI's --help stays instant)."""
+    import foxglove.messages as m
+
+    return m
+
+
+def quaternion(rotation: Rotation) -> Any:
+    x, y, z, w = rotation.as_quat()
+    return _fg().Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+
+
+def vec3(v: Iterable[float]) -> Any:
+    x, y, z = (float(c) for c in v)
+    return _fg().Vector3(x=x, y=y, z=z)
+
+
+def point3(v: Iterable[float]) -> Any:
+    x, y, z = (float(c) for c in v)
+    return _fg().Point3(x=x, y=y, z=z)
+
+
+def timestamp(t_ns: int) -> Any:
+    return _fg().Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+
+
+# H axes onto NED before the yaw (missions.registration: north = z_H, east = x_H, down = y_H).
+_H_TO_NED_AXES = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+WORLD_FROM_NED = Rotation.from_euler("x", 180.0, degrees=True)
+
+
+def headset_rotation(yaw_deg: float) -> Rotation:
+    """The rotation of a headset frame H in NED: ``Rz(yaw) · P`` of the registration."""
+    return Rotation.from_euler("z", yaw_deg, degrees=True) * Rotation.from_matrix(_H_TO_NED_AXES)
+
+
+def body_rotation(yaw_deg: float, pitch_deg: float = 0.0) -> Rotation:
+    """A body (forward, right, down) at heading ``yaw_deg``, pitched up by ``pitch_deg``, in NED."""
+    return Rotation.from_euler("ZY", [yaw_deg, pitch_deg], degrees=True)
+
+
+def _finite(*values: Any) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+def _vec_ok(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and len(v) == 3 and _finite(*v)
+
+
+def frustum_corners(position: np.ndarray, view: np.ndarray, distance_m: float, width_m: float, height_m: float) -> list[np.ndarray]:
+    """The four corners of the photo's footprint at ``distance_m`` along ``view`` (frame H,
+    y down): image right is ``down x view``, image down is ``view x right``."""
+    view = view / np.linalg.norm(view)
+    right = np.cross(_H_DOWN, view)
+    if np.linalg.norm(right) < 1e-6:  # looking straight up or down: image right is +x
+        right = np.array([1.0, 0.0, 0.0])
+    right = right / np.linalg.norm(right)
+    down = np.cross(view, right)
+    centre = position + distance_m * view
+    hw, hh = width_m / 2.0, height_m / 2.0
+    return [centre + sx * hw * right + sy * hh * down for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+
+
+# ---------------------------------------------------------------------------- the scene
+
+_COLOURS = {
+    "defect": (1.0, 0.35, 0.1, 1.0), "normal": (1.0, 0.85, 0.1, 1.0), "fixation": (0.2, 0.6, 1.0, 0.8),
+    "gaze": (0.3, 1.0, 0.3, 0.9), "mr_drone": (0.9, 0.2, 0.9, 0.9), "frustum": (0.2, 0.9, 1.0, 1.0),
+    "envelope": (0.6, 0.6, 0.6, 0.12), "keepout": (1.0, 0.1, 0.1, 0.25), "text": (1.0, 1.0, 1.0, 1.0),
+}  # fmt: skip
+
+
+def _colour(name: str) -> Any:
+    r, g, b, a = _COLOURS[name]
+    return _fg().Color(r=r, g=g, b=b, a=a)
+
+
+class FoxgloveScene:
+    """Foxglove messages for the payloads of one bridge's network (see the module docstring)."""
+
+    def __init__(self, settings: SceneSettings):
+        self.settings = settings
+        self.keys = Keys(settings.prefix)
+        self._lock = threading.Lock()
+        self._gaze_t: dict[str, float] = {}
+        self._eyes: dict[str, tuple[float, float, float]] = {}  # headset -> latest gaze origin, H
+        self._track: dict[str, list[Any]] = {}
+        self._planned: dict[str, list[Any]] = {}
+        self._actual: dict[str, list[Any]] = {}
+        self._static_sent = False
+
+    # -- entry point
+
+    def convert(self, key: str, payload: bytes, t_ns: int) -> list[tuple[str, Any]]:
+        """The messages for one payload (never raises: a bad payload gives none)."""
+        info = self.keys.parse(key)
+        if info is None or info.kind == "status":
+            return []
+        try:
+            doc = json.loads(payload)
+        except (ValueError, UnicodeDecodeError):
+            return []
+        with self._lock:
+            try:
+                out = self._static(t_ns) if not self._static_sent else []
+                self._static_sent = True
+                return out + self._convert(info, doc, t_ns)
+            except Exception:  # noqa: BLE001 -- a view must never break the bridge or a recording
+                log.warning("foxglove conversion failed key=%s", key, exc_info=True)
+                return []
+
+    def static(self, t_ns: int) -> list[tuple[str, Any]]:
+        """The frames and volumes that do not move: world/ned, each headset, envelopes."""
+        with self._lock:
+            self._static_sent = True
+            return self._static(t_ns)
+
+    def _convert(self, info: KeyInfo, doc: Any, t_ns: int) -> list[tuple[str, Any]]:
+        if info.kind == "headset":
+            hid = info.id or "?"
+            if info.stream == "gaze":
+                return self._gaze(hid, doc, t_ns)
+            if not isinstance(doc, dict):
+                return []
+            handler = {
+                "fixation": self._fixation, "defect": self._defect, "mr_drone": self._mr_drone,
+                "command/reply": self._reply,
+            }.get(info.stream or "")  # fmt: skip
+            return handler(hid, doc, t_ns) if handler else []
+        if info.kind == "drone" and isinstance(doc, dict):
+            did = info.id or "?"
+            data = doc.get("data") if isinstance(doc.get("data"), dict) else {}
+            kind = doc.get("kind")
+            if kind == "telemetry":
+                return self._telemetry(did, data, t_ns)
+            if kind == "capture":
+                return self._capture(did, data, t_ns)
+            if kind in ("state", "target", "warning"):
+                return self._mission_log(did, kind, data, t_ns)
+        return []
+
+    # -- helpers
+
+    def _h_frame(self, hid: str) -> str:
+        return f"headset/{hid}"
+
+    def _to_h(self, hid: str, v: Any) -> np.ndarray:
+        from pipeline.frames import to_paper
+
+        return np.asarray(to_paper(self.settings.frame_of(hid), tuple(float(c) for c in v)))
+
+    def _entity(self, t_ns: int, frame_id: str, entity_id: str, lifetime_s: float = 0.0, **primitives: Any) -> Any:
+        m = _fg()
+        lifetime = m.Duration(sec=int(lifetime_s), nsec=int((lifetime_s % 1) * 1e9))
+        return m.SceneEntity(timestamp=timestamp(t_ns), frame_id=frame_id, id=entity_id, lifetime=lifetime,
+                             frame_locked=True, **primitives)  # fmt: skip
+
+    def _scene(self, entities: list[Any] = (), deletions: list[Any] = ()) -> tuple[str, Any]:
+        return SCENE_TOPIC, _fg().SceneUpdate(entities=list(entities), deletions=list(deletions))
+
+    def _log(self, t_ns: int, level: str, name: str, message: str) -> tuple[str, Any]:
+        m = _fg()
+        return LOG_TOPIC, m.Log(timestamp=timestamp(t_ns), level=getattr(m.LogLevel, level.capitalize()), message=message, name=name)
+
+    def _line(self, points: list[Any], colour: str, loop: bool = False, thickness: float = 0.02) -> Any:
+        m = _fg()
+        kind = m.LinePrimitiveLineType.LineLoop if loop else m.LinePrimitiveLineType.LineStrip
+        return m.LinePrimitive(type=kind, thickness=thickness, points=[point3(p) for p in points], color=_colour(colour))
+
+    def _pose(self, position: Iterable[float], rotation: Rotation | None = None) -> Any:
+        return _fg().Pose(position=vec3(position), orientation=quaternion(rotation or Rotation.identity()))
+
+    def _text(self, position: Iterable[float], text: str) -> Any:
+        return _fg().TextPrimitive(pose=self._pose(position), billboard=True, font_size=14.0, scale_invariant=True,
+                                   color=_colour("text"), text=text)  # fmt: skip
+
+    def _arrow(self, tail: np.ndarray, direction: np.ndarray, length_m: float, colour: str) -> Any:
+        d = direction / np.linalg.norm(direction)
+        rot, _ = Rotation.align_vectors([d], [[1.0, 0.0, 0.0]])  # arrows point along +x
+        return _fg().ArrowPrimitive(pose=self._pose(tail, rot), shaft_length=0.8 * length_m, shaft_diameter=0.02,
+                                    head_length=0.2 * length_m, head_diameter=0.06, color=_colour(colour))  # fmt: skip
+
+    # -- static frames and volumes
+
+    def _static(self, t_ns: int) -> list[tuple[str, Any]]:
+        m = _fg()
+        transforms = [m.FrameTransform(timestamp=timestamp(t_ns), parent_frame_id=WORLD_FRAME, child_frame_id=NED_FRAME,
+                                       translation=vec3((0, 0, 0)), rotation=quaternion(WORLD_FROM_NED))]  # fmt: skip
+        headsets = set(self.settings.frames) | set(self.settings.drone_of)
+        for hid in sorted(headsets):
+            tf = self._headset_tf(hid, t_ns)
+            if tf is not None:
+                transforms.append(tf)
+        out: list[tuple[str, Any]] = [(TF_TOPIC, m.FrameTransforms(transforms=transforms))]
+        entities = [e for did, env in sorted(self.settings.envelopes.items()) if (e := self._envelope(did, env, t_ns))]
+        if entities:
+            out.append(self._scene(entities))
+        return out
+
+    def _headset_tf(self, hid: str, t_ns: int) -> Any:
+        drone = self.settings.drone_for(hid)
+        yaw, t = self.settings.registrations.get(drone or "", (0.0, (0.0, 0.0, 0.0)))
+        return _fg().FrameTransform(timestamp=timestamp(t_ns), parent_frame_id=NED_FRAME, child_frame_id=self._h_frame(hid),
+                                    translation=vec3(t), rotation=quaternion(headset_rotation(yaw)))  # fmt: skip
+
+    def _envelope(self, did: str, env: dict, t_ns: int) -> Any:
+        """The geofence box (or the polygon's outline) between min and max height, in NED."""
+        lo, hi = float(env.get("min_height_m", 0.0)), float(env.get("max_height_m", 0.0))
+        m = _fg()
+        if env.get("box_north_m") and env.get("box_east_m"):
+            (n0, n1), (e0, e1) = env["box_north_m"], env["box_east_m"]
+            cube = m.CubePrimitive(pose=self._pose(((n0 + n1) / 2, (e0 + e1) / 2, -(lo + hi) / 2)),
+                                   size=vec3((n1 - n0, e1 - e0, hi - lo)), color=_colour("envelope"))  # fmt: skip
+            return self._entity(t_ns, NED_FRAME, f"envelope/{did}", cubes=[cube])
+        if env.get("polygon_ne_m"):
+            poly = [(n, e) for n, e in env["polygon_ne_m"]]
+            lines = [self._line([(n, e, -h) for n, e in poly], "envelope", loop=True) for h in (lo, hi)]
+            return self._entity(t_ns, NED_FRAME, f"envelope/{did}", lines=lines)
+        return None
+
+    def _keepout(self, hid: str, eyes: tuple[float, float, float], t_ns: int) -> Any:
+        """A vertical cylinder of radius ``inspector_keepout_m`` around the inspector's eyes (H)."""
+        env = self.settings.envelopes.get(self.settings.drone_for(hid) or "", {})
+        radius = float(env.get("inspector_keepout_m", 0.0))
+        if radius <= 0:
+            return None
+        centre = np.asarray(eyes) + np.array([0.0, KEEPOUT_HEIGHT_M / 2 - 0.6, 0.0])  # y is down in H
+        upright = Rotation.from_euler("x", 90.0, degrees=True)  # the cylinder's z axis along H's y
+        cyl = _fg().CylinderPrimitive(pose=self._pose(centre, upright), size=vec3((2 * radius, 2 * radius, KEEPOUT_HEIGHT_M)),
+                                      bottom_scale=1.0, top_scale=1.0, color=_colour("keepout"))  # fmt: skip
+        return self._entity(t_ns, self._h_frame(hid), f"keepout/{hid}", cylinders=[cyl])
+
+    # -- headsets
+
+    def _gaze(self, hid: str, doc: Any, t_ns: int) -> list[tuple[str, Any]]:
+        samples = doc.get("samples") if isinstance(doc, dict) and "samples" in doc else doc
+        samples = samples if isinstance(samples, list) else [samples]
+        last = next((s for s in reversed(samples) if isinstance(s, dict) and s.get("valid") and _vec_ok(s.get("origin"))), None)
+        if last is None or not _finite(last.get("t")):
+            return []
+        if float(last["t"]) - self._gaze_t.get(hid, -math.inf) < GAZE_RAY_EVERY_S:
+            return []
+        self._gaze_t[hid] = float(last["t"])
+        origin = self._to_h(hid, last["origin"])
+        if _vec_ok(last.get("hit")):
+            end = self._to_h(hid, last["hit"])
+        elif _vec_ok(last.get("direction")):
+            d = self._to_h(hid, last["direction"])
+            end = origin + GAZE_RAY_LENGTH_M * d / (np.linalg.norm(d) or 1.0)
+        else:
+            return []
+        entities = [self._entity(t_ns, self._h_frame(hid), f"gaze/{hid}", lines=[self._line([origin, end], "gaze", thickness=0.01)])]
+        eyes = tuple(float(c) for c in origin)
+        if self._eyes.get(hid) is None or np.linalg.norm(np.subtract(eyes, self._eyes[hid])) > 0.25:
+            self._eyes[hid] = eyes  # redraw the keep-out when the inspector has moved
+            keepout = self._keepout(hid, eyes, t_ns)
+            if keepout is not None:
+                entities.append(keepout)
+        return [self._scene(entities)]
+
+    def _fixation(self, hid: str, d: dict, t_ns: int) -> list[tuple[str, Any]]:
+        if not _vec_ok(d.get("centre")):
+            return []
+        sphere = _fg().SpherePrimitive(pose=self._pose(self._to_h(hid, d["centre"])), size=vec3((0.04, 0.04, 0.04)), color=_colour("fixation"))
+        entity = self._entity(t_ns, self._h_frame(hid), f"fixation/{hid}/{d.get('index')}", FIXATION_LIFETIME_S, spheres=[sphere])
+        return [self._scene([entity])]
+
+    def _defect(self, hid: str, d: dict, t_ns: int) -> list[tuple[str, Any]]:
+        if not _vec_ok(d.get("centre")):
+            return []
+        did = d.get("defect_id")
+        centre = self._to_h(hid, d["centre"])
+        lines = []
+        hull = [self._to_h(hid, p) for p in d.get("hull") or [] if _vec_ok(p)]
+        if len(hull) >= 2:
+            lines.append(self._line(hull, "defect", loop=True))
+        arrows = []
+        if _vec_ok(d.get("normal")) and np.linalg.norm(d["normal"]) > 0:
+            arrows.append(self._arrow(centre, self._to_h(hid, d["normal"]), 0.3, "normal"))
+        label = f"defect #{did} rev {d.get('revision')}: {d.get('area_m2', float('nan')):.4f} m2"
+        entities = [self._entity(t_ns, self._h_frame(hid), f"defect/{hid}/{did}", lines=lines, arrows=arrows,
+                                 texts=[self._text(centre, label)])]  # fmt: skip
+        frustum = self._frustum(hid, did, d.get("pose") or {}, t_ns)
+        if frustum is not None:
+            entities.append(frustum)
+        what = "defect update" if d.get("is_update") else "defect"
+        return [self._scene(entities), self._log(t_ns, "INFO", f"headset/{hid}", f"{what} #{did} rev {d.get('revision')}: "
+                                                 f"{d.get('surface')} area {d.get('area_m2')} m2")]  # fmt: skip
+
+    def _frustum(self, hid: str, did: Any, pose: dict, t_ns: int) -> Any:
+        """The planned photo: lines from the camera to the corners of its footprint on the surface."""
+        if not (_vec_ok(pose.get("position")) and _vec_ok(pose.get("view_direction"))
+                and _finite(pose.get("standoff_m"), pose.get("frame_width_m"), pose.get("frame_height_m"))):  # fmt: skip
+            return None
+        cam = self._to_h(hid, pose["position"])
+        view = self._to_h(hid, pose["view_direction"])
+        if np.linalg.norm(view) == 0:
+            return None
+        corners = frustum_corners(cam, view, float(pose["standoff_m"]), float(pose["frame_width_m"]), float(pose["frame_height_m"]))
+        lines = [self._line(corners, "frustum", loop=True)] + [self._line([cam, c], "frustum", thickness=0.01) for c in corners]
+        return self._entity(t_ns, self._h_frame(hid), f"frustum/{hid}/{did}", lines=lines)
+
+    def _mr_drone(self, hid: str, d: dict, t_ns: int) -> list[tuple[str, Any]]:
+        eid = f"mr_drone/{hid}"
+        if not _vec_ok(d.get("position")):
+            m = _fg()
+            deletion = m.SceneEntityDeletion(timestamp=timestamp(t_ns), type=m.SceneEntityDeletionType.MatchingId, id=eid)
+            return [self._scene(deletions=[deletion])]
+        position = self._to_h(hid, d["position"])
+        cube = _fg().CubePrimitive(pose=self._pose(position), size=vec3((0.3, 0.1, 0.3)), color=_colour("mr_drone"))
+        arrows = []
+        if _vec_ok(d.get("view_direction")) and np.linalg.norm(d["view_direction"]) > 0:
+            arrows.append(self._arrow(position, self._to_h(hid, d["view_direction"]), 0.4, "mr_drone"))
+        texts = [self._text(position + np.array([0.0, -0.25, 0.0]), f"MR drone {d.get('state')}")]
+        return [self._scene([self._entity(t_ns, self._h_frame(hid), eid, cubes=[cube], arrows=arrows, texts=texts)])]
+
+    def _reply(self, hid: str, d: dict, t_ns: int) -> list[tuple[str, Any]]:
+        if d.get("status") != "refused":
+            return []
+        return [self._log(t_ns, "WARNING", f"headset/{hid}", f"command {d.get('command')} id={d.get('id')} refused: {d.get('reason')}")]
+
+    # -- drones
+
+    def _telemetry(self, did: str, data: dict, t_ns: int) -> list[tuple[str, Any]]:
+        m = _fg()
+        out: list[tuple[str, Any]] = []
+        pos, yaw = data.get("position_ned_m"), data.get("yaw_deg")
+        if _vec_ok(pos) and data.get("connected", True):
+            yaw = float(yaw) if _finite(yaw) else 0.0
+            pitch = float(data["gimbal_pitch_deg"]) if _finite(data.get("gimbal_pitch_deg")) else 0.0
+            gimbal_yaw = float(data["gimbal_yaw_deg"]) if _finite(data.get("gimbal_yaw_deg")) else 0.0
+            ts = timestamp(t_ns)
+            body = m.FrameTransform(timestamp=ts, parent_frame_id=NED_FRAME, child_frame_id=f"drone/{did}",
+                                    translation=vec3(pos), rotation=quaternion(body_rotation(yaw)))  # fmt: skip
+            camera = m.FrameTransform(timestamp=ts, parent_frame_id=f"drone/{did}", child_frame_id=f"drone/{did}/camera",
+                                      translation=vec3((0, 0, 0)), rotation=quaternion(body_rotation(gimbal_yaw, pitch)))  # fmt: skip
+            out.append((TF_TOPIC, m.FrameTransforms(transforms=[body, camera])))
+            track = self._track.setdefault(did, [])
+            track.append(self._pose(pos, body_rotation(yaw)))
+            del track[:-TRACK_MAX_POSES]
+            out.append((f"/drone/{did}/track", m.PosesInFrame(timestamp=ts, frame_id=NED_FRAME, poses=list(track))))
+        fix = data.get("global_position")
+        if isinstance(fix, dict) and _finite(fix.get("lat_deg"), fix.get("lon_deg"), fix.get("alt_m")):
+            out.append((f"/drone/{did}/fix", m.LocationFix(
+                timestamp=timestamp(t_ns), frame_id=f"drone/{did}", latitude=float(fix["lat_deg"]),
+                longitude=float(fix["lon_deg"]), altitude=float(fix["alt_m"]),
+            )))  # fmt: skip
+        return out
+
+    def _capture(self, did: str, data: dict, t_ns: int) -> list[tuple[str, Any]]:
+        m = _fg()
+        out = []
+        planned, pose = data.get("planned") or {}, data.get("pose") or {}
+        for store, topic, position, yaw, pitch in (
+            (self._planned, "planned", planned.get("position_ned_m"), planned.get("heading_deg"), planned.get("gimbal_pitch_deg")),
+            (self._actual, "actual", pose.get("position_ned_m"), pose.get("yaw_deg"), pose.get("gimbal_pitch_deg")),
+        ):
+            if not _vec_ok(position):
+                continue
+            rot = body_rotation(float(yaw) if _finite(yaw) else 0.0, float(pitch) if _finite(pitch) else 0.0)
+            poses = store.setdefault(did, [])
+            poses.append(self._pose(position, rot))
+            out.append((f"/drone/{did}/captures/{topic}", m.PosesInFrame(timestamp=timestamp(t_ns), frame_id=NED_FRAME, poses=list(poses))))
+        out.append(self._log(t_ns, "INFO", f"drone/{did}", f"capture {data.get('target_id')} image {data.get('image_index')}"))
+        return out
+
+    def _mission_log(self, did: str, kind: str, data: dict, t_ns: int) -> list[tuple[str, Any]]:
+        reason = data.get("reason")
+        if kind == "state":
+            text, level = f"mission {data.get('previous') or '-'} -> {data.get('state')}", "INFO"
+            level = "ERROR" if data.get("state") == "FAILED" else level
+        elif kind == "target":
+            tid = data.get("target_id") or ",".join(data.get("target_ids") or [])
+            text = f"target {tid} {data.get('decision')}"
+            level = "WARNING" if data.get("decision") in ("rejected", "failed") else "INFO"
+        else:
+            text, level = f"{data.get('message')}", "WARNING"
+        return [self._log(t_ns, level, f"drone/{did}", text + (f" ({reason})" if reason else ""))]
+
+
+# ---------------------------------------------------------------------------- live server
+
+
+def parse_host_port(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``[HOST:]PORT`` -> (host, port); ValueError with a one-line reason."""
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]") if sep else default_host
+    try:
+        number = int(port)
+    except ValueError:
+        raise ValueError(f"--foxglove: expected [HOST:]PORT, got {text!r}") from None
+    if not 0 <= number <= 65535:
+        raise ValueError(f"--foxglove: port {number} out of range 0-65535")
+    return host or default_host, number
+
+
+class LiveFoxglove:
+    """Serve a bridge's network live with foxglove-sdk's WebSocket server.
+
+    Subscribes to ``<prefix>/**`` on a Zenoh session (the runtime's own), converts each sample
+    with ``FoxgloveScene`` and logs it on SDK channels of its own context; a client connecting
+    later gets the static frames again (they are re-sent every ``static_every_s``).
+    """
+
+    STATIC_EVERY_S = 2.0
+
+    def __init__(self, session: Any, settings: SceneSettings, host: str = "127.0.0.1", port: int = 8765):
+        import time
+
+        import foxglove
+
+        self._time = time
+        self.scene = FoxgloveScene(settings)
+        self.context = foxglove.Context()
+        self.server = foxglove.start_server(name="gaze-inspect", host=host, port=port, context=self.context)
+        self.host, self.port = host, self.server.port
+        self._channels: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self._static_at = -math.inf
+        self._subscriber = session.declare_subscriber(Keys(settings.prefix).everything, self._on_sample)
+        self._log(self.scene.static(time.time_ns()))
+        log.info("foxglove live view on ws://%s:%d", self.host, self.port)
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def _channel(self, topic: str, message: Any) -> Any:
+        import foxglove.channels as channels
+
+        channel = self._channels.get(topic)
+        if channel is None:
+            cls = getattr(channels, type(message).__name__ + "Channel")
+            channel = self._channels[topic] = cls(topic, context=self.context)
+        return channel
+
+    def _log(self, messages: list[tuple[str, Any]], t_ns: int | None = None) -> None:
+        with self._lock:
+            for topic, message in messages:
+                self._channel(topic, message).log(message, log_time=t_ns)
+
+    def _on_sample(self, sample: Any) -> None:
+        try:
+            now_ns = self._time.time_ns()
+            messages = self.scene.convert(str(sample.key_expr), sample.payload.to_bytes(), now_ns)
+            if now_ns * 1e-9 - self._static_at >= self.STATIC_EVERY_S:
+                self._static_at = now_ns * 1e-9
+                messages = self.scene.static(now_ns) + messages
+            self._log(messages, now_ns)
+        except Exception:  # noqa: BLE001 -- a Zenoh callback must never raise
+            log.exception("foxglove live view failed on key=%s", sample.key_expr)
+
+    def close(self) -> None:
+        try:
+            self._subscriber.undeclare()
+        except Exception as e:  # noqa: BLE001 -- the session may already be closed
+            log.debug("undeclare of the foxglove subscriber failed: %s", e)
+        self.server.stop()
+
+
+def serve_runtime(runtime: Any, address: str) -> LiveFoxglove:
+    """A live Foxglove view of ``runtime``'s network on ``address`` ([HOST:]PORT), opening the
+    runtime's Zenoh session now if needed (like ``bridge.recording.record_runtime``)."""
+    from bridge.recording import session_metadata
+    from bridge.transport import Transport
+
+    host, port = parse_host_port(address)
+    if runtime.transport is None:
+        runtime.transport = Transport.open(runtime.config.zenoh)
+    meta = {"prefix": runtime.config.prefix, **session_metadata(runtime.config)}
+    return LiveFoxglove(runtime.transport.session, SceneSettings.from_metadata(meta), host, port)
