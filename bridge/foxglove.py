@@ -188,6 +188,7 @@ class FoxgloveScene:
         self._lock = threading.Lock()
         self._gaze_t: dict[str, float] = {}
         self._eyes: dict[str, tuple[float, float, float]] = {}  # headset -> latest gaze origin, H
+        self._keepouts: dict[str, Any] = {}  # headset -> its keep-out entity, sent again with the static part
         self._track: dict[str, list[Any]] = {}
         self._planned: dict[str, list[Any]] = {}
         self._actual: dict[str, list[Any]] = {}
@@ -297,6 +298,7 @@ class FoxgloveScene:
                 transforms.append(tf)
         out: list[tuple[str, Any]] = [(TF_TOPIC, m.FrameTransforms(transforms=transforms))]
         entities = [e for did, env in sorted(self.settings.envelopes.items()) if (e := self._envelope(did, env, t_ns))]
+        entities += list(self._keepouts.values())
         if entities:
             out.append(self._scene(entities))
         return out
@@ -359,6 +361,7 @@ class FoxgloveScene:
             self._eyes[hid] = eyes  # redraw the keep-out when the inspector has moved
             keepout = self._keepout(hid, eyes, t_ns)
             if keepout is not None:
+                self._keepouts[hid] = keepout
                 entities.append(keepout)
         return [self._scene(entities)]
 
@@ -498,15 +501,28 @@ def parse_host_port(text: str, default_host: str = "127.0.0.1") -> tuple[str, in
     return host or default_host, number
 
 
+def _listener(resend: Any) -> Any:
+    """The server's callbacks: a subscription to a static topic has the static part sent again."""
+    from foxglove.websocket import ServerListener
+
+    class Listener(ServerListener):
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            if channel.topic in (TF_TOPIC, SCENE_TOPIC):
+                threading.Thread(target=resend, name="foxglove-static", daemon=True).start()
+
+    return Listener()
+
+
 class LiveFoxglove:
     """Serve a bridge's network live with foxglove-sdk's WebSocket server.
 
     Subscribes to ``<prefix>/**`` on a Zenoh session (the runtime's own), converts each sample
-    with ``FoxgloveScene`` and logs it on SDK channels of its own context; a client connecting
-    later gets the static frames again (they are re-sent every ``static_every_s``).
+    with ``FoxgloveScene`` and logs it on SDK channels of its own context. The static frames and
+    volumes are sent again whenever a client subscribes to ``/tf`` or ``/scene``, and every
+    ``STATIC_EVERY_S``, so a client that connects later sees them.
     """
 
-    STATIC_EVERY_S = 2.0
+    STATIC_EVERY_S = 5.0
 
     def __init__(self, session: Any, settings: SceneSettings, host: str = "127.0.0.1", port: int = 8765):
         import time
@@ -516,7 +532,8 @@ class LiveFoxglove:
         self._time = time
         self.scene = FoxgloveScene(settings)
         self.context = foxglove.Context()
-        self.server = foxglove.start_server(name="gaze-inspect", host=host, port=port, context=self.context)
+        self.server = foxglove.start_server(name="gaze-inspect", host=host, port=port, context=self.context,
+                                            server_listener=_listener(self._resend_static))  # fmt: skip
         self.host, self.port = host, self.server.port
         self._channels: dict[str, Any] = {}
         self._lock = threading.Lock()
@@ -528,6 +545,10 @@ class LiveFoxglove:
     @property
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
+
+    def _resend_static(self) -> None:
+        now_ns = self._time.time_ns()
+        self._log(self.scene.static(now_ns), now_ns)
 
     def _channel(self, topic: str, message: Any) -> Any:
         import foxglove.channels as channels
