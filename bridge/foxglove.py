@@ -193,6 +193,7 @@ class FoxgloveScene:
         self._planned: dict[str, list[Any]] = {}
         self._actual: dict[str, list[Any]] = {}
         self._static_sent = False
+        self._headsets: set[str] = set(settings.frames) | set(settings.drone_of)  # whose frame is published
 
     # -- entry point
 
@@ -223,15 +224,19 @@ class FoxgloveScene:
     def _convert(self, info: KeyInfo, doc: Any, t_ns: int) -> list[tuple[str, Any]]:
         if info.kind == "headset":
             hid = info.id or "?"
+            first: list[tuple[str, Any]] = []
+            if hid not in self._headsets:  # a headset the configuration does not list
+                self._headsets.add(hid)
+                first = [(TF_TOPIC, _fg().FrameTransforms(transforms=[self._headset_tf(hid, t_ns)]))]
             if info.stream == "gaze":
-                return self._gaze(hid, doc, t_ns)
+                return first + self._gaze(hid, doc, t_ns)
             if not isinstance(doc, dict):
-                return []
+                return first
             handler = {
                 "fixation": self._fixation, "defect": self._defect, "mr_drone": self._mr_drone,
                 "command/reply": self._reply,
             }.get(info.stream or "")  # fmt: skip
-            return handler(hid, doc, t_ns) if handler else []
+            return first + (handler(hid, doc, t_ns) if handler else [])
         if info.kind == "drone" and isinstance(doc, dict):
             did = info.id or "?"
             data = doc.get("data") if isinstance(doc.get("data"), dict) else {}
@@ -291,8 +296,7 @@ class FoxgloveScene:
         m = _fg()
         transforms = [m.FrameTransform(timestamp=timestamp(t_ns), parent_frame_id=WORLD_FRAME, child_frame_id=NED_FRAME,
                                        translation=vec3((0, 0, 0)), rotation=quaternion(WORLD_FROM_NED))]  # fmt: skip
-        headsets = set(self.settings.frames) | set(self.settings.drone_of)
-        for hid in sorted(headsets):
+        for hid in sorted(self._headsets):
             tf = self._headset_tf(hid, t_ns)
             if tf is not None:
                 transforms.append(tf)

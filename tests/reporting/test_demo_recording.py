@@ -39,8 +39,35 @@ def test_demo_record_replay_and_report(tmp_path):
     for p in files.figures:
         width, height = png_size(p)
         assert width >= 800 and height >= 400 and p.stat().st_size > 20_000
+    _assert_foxglove_channels(path)
     html = files.html.read_text()
     for d in session.defects:
         assert f"Defect D{d.defect_id}" in html
     for doc in captures:
         assert doc["data"]["file_url"] in html
+
+
+def _assert_foxglove_channels(path) -> None:
+    """The recording opened with the ``mcap`` reader has the Foxglove channels (bridge.foxglove),
+    each message decoding with the protobuf schema foxglove-sdk gave it."""
+    from foxglove.messages import FrameTransforms, LocationFix, Log, PosesInFrame, SceneUpdate
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    sdk = {cls.get_schema().name: bytes(cls.get_schema().data) for cls in (FrameTransforms, SceneUpdate, PosesInFrame, LocationFix, Log)}
+    decoded: dict[str, list] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        topics = [c.topic for c in reader.get_summary().channels.values() if c.message_encoding == "protobuf"]
+        for schema, channel, _, message in reader.iter_decoded_messages(topics=topics):
+            assert schema.encoding == "protobuf" and bytes(schema.data) == sdk[schema.name], channel.topic
+            decoded.setdefault(schema.name, []).append(message)
+    assert set(decoded) == set(sdk)
+    frames = {t.child_frame_id for m in decoded["foxglove.FrameTransforms"] for t in m.transforms}
+    assert {"ned", "headset/hl2-1", "drone/d1", "drone/d1/camera"} <= frames
+    ids = {e.id for m in decoded["foxglove.SceneUpdate"] for e in m.entities}
+    assert {"gaze/hl2-1", "mr_drone/hl2-1", "envelope/d1"} <= ids and any(i.startswith("defect/") for i in ids)
+    assert any(i.startswith("frustum/") for i in ids) and any(i.startswith("fixation/") for i in ids)
+    fix = decoded["foxglove.LocationFix"][-1]
+    assert -90 <= fix.latitude <= 90 and -180 <= fix.longitude <= 180 and (fix.latitude, fix.longitude) != (0, 0)
+    assert any("->" in m.message for m in decoded["foxglove.Log"])
