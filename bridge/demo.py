@@ -234,6 +234,7 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
     """Run the demo, writing the live log to ``sink``; the result for the summary and exit status."""
     from bridge.keys import Keys
     from bridge.monitor import LineFormatter, Monitor
+    from bridge.paths import announce_endpoint
     from bridge.runtime import BridgeRuntime
     from bridge.transport import Transport, loopback_settings
     from sitl_fixtures.fake_px4 import FakePX4, FakePX4Config
@@ -255,13 +256,14 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
         sink(f"{time.monotonic() - started:7.1f} s  {line}")
 
     px4 = FakePX4(FakePX4Config(listen="udp://127.0.0.1:0", camera=options.camera)).start()
-    runtime = monitor_transport = headset_transport = sim = recorder = live = None
+    runtime = monitor_transport = headset_transport = sim = recorder = live = announced = None
     collector = Collector()
     try:
         port = free_tcp_port()
         config = demo_config(port, px4.mavsdk_url, options.adapter, str(journal), options.speed)
         say(f"fake PX4 on udp://127.0.0.1:{px4.port}; bridge Zenoh peer on tcp/127.0.0.1:{port} ({options.adapter} adapter)")
         runtime = BridgeRuntime(config)
+        announced = announce_endpoint(f"tcp/127.0.0.1:{port}")  # a plain `gaze-inspect monitor` finds it
         if options.record:
             from bridge.recording import record_runtime
 
@@ -315,6 +317,8 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
             recorder.close()
         if live is not None:
             live.close()
+        if announced is not None:
+            announced.unlink(missing_ok=True)
         px4.stop()
         if tmp is not None:
             tmp.cleanup()

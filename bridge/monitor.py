@@ -6,7 +6,12 @@ a little state per headset/drone so the readable output shows what changed: atte
 changes (metrics at most every ``attention_every_s``), MR-drone state changes, defects,
 commands and replies, mission state changes and target decisions, captures, warnings, and
 telemetry at most every ``telemetry_every_s``. Gaze samples and fixations are only shown when
-asked for.
+asked for. Positions say their frame: a headset's wire frame (``unity (x, y, z)``) or the
+drone's ``NED (n, e, d)``. A line stays within ``LINE_WIDTH`` columns so that, after an 11-column
+time stamp, nothing wraps at 100; what does not fit goes on a second line of the same speaker.
+
+``status_overview`` and ``BridgeWatch`` are the monitor command's view of ``<prefix>/status``:
+what is running when it starts, and a notice when the bridge stops answering (and comes back).
 """
 
 from __future__ import annotations
@@ -24,14 +29,30 @@ from bridge.keys import KeyInfo, Keys
 log = logging.getLogger(__name__)
 
 
+def _finite(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _f(value: Any, fmt: str = ".2f") -> str:
-    return format(value, fmt) if isinstance(value, (int, float)) and math.isfinite(value) else "-"
+    return format(value, fmt) if _finite(value) else "-"
+
+
+def _vec_ok(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and len(v) == 3 and all(_finite(x) for x in v)
 
 
 def _vec(v: Any, fmt: str = ".2f") -> str:
     if not isinstance(v, (list, tuple)):
         return "-"
     return "(" + ", ".join(_f(x, fmt) for x in v) + ")"
+
+
+LINE_WIDTH = 88  # 100 columns less an 11-column time stamp ("12:34:56.7 " or the demo's "   12.3 s  ")
+
+
+def _at(v: Any, frame: Any) -> str:
+    """A position with its frame: ``unity (x, y, z)``, ``NED (n, e, d)``."""
+    return f"{frame or '?'} {_vec(v)}"
 
 
 class LineFormatter:
@@ -86,28 +107,28 @@ class LineFormatter:
             if self._mr_state.get(hid) == state:
                 return None
             self._mr_state[hid] = state
-            extra = ""
-            if state == "placed":
-                extra = (
-                    f" at {_vec(d.get('position'))} pan {_f(d.get('pan_deg'), '.1f')} deg "
-                    f"tilt {_f(d.get('tilt_deg'), '.1f')} deg for defect #{d.get('defect_id')}"
-                )
-            return f"{who} MR drone {state}{extra}"
+            if state != "placed":
+                return f"{who} MR drone {state}"
+            return (
+                f"{who} MR drone placed for defect #{d.get('defect_id')} at {_at(d.get('position'), d.get('frame'))}\n"
+                f"{who}   pan {_f(d.get('pan_deg'), '.1f')} deg, tilt {_f(d.get('tilt_deg'), '.1f')} deg"
+            )
         if stream == "defect":
             pose = d.get("pose") or {}
             limited = pose.get("standoff_limited_by")
             what = "defect update" if d.get("is_update") else "DEFECT"
             return (
                 f"{who} {what} #{d.get('defect_id')} rev {d.get('revision')}: {d.get('surface')} "
-                f"area {_f(d.get('area_m2'), '.4f')} m2, {_f(d.get('width_m'), '.3f')} x {_f(d.get('height_m'), '.3f')} m, "
-                f"{d.get('fixation_count')} fixations in {_f(d.get('collection_time_s'), '.1f')} s; camera standoff "
-                f"{_f(pose.get('standoff_m'))} m{f' (bound by {limited})' if limited else ''}"
+                f"{_f(d.get('area_m2'), '.4f')} m2, {_f(d.get('width_m'), '.3f')} x {_f(d.get('height_m'), '.3f')} m, "
+                f"{d.get('fixation_count')} fixations\n"
+                f"{who}   at {_at(d.get('centre'), d.get('frame'))} in {_f(d.get('collection_time_s'), '.1f')} s, "
+                f"standoff {_f(pose.get('standoff_m'))} m{f' ({limited})' if limited else ''}"
             )
         if stream == "fixation":
             if not self.show_fixations:
                 return None
             return (
-                f"{who} fixation {d.get('index')} at {_vec(d.get('centre'))} "
+                f"{who} fixation {d.get('index')} at {_at(d.get('centre'), d.get('frame'))} "
                 f"{_f(d.get('duration_s'), '.3f')} s ({d.get('sample_count')} samples)"
             )
         if stream == "command":
@@ -119,7 +140,7 @@ class LineFormatter:
             if not self.show_gaze:
                 return None
             self._gaze_count[hid] = self._gaze_count.get(hid, 0) + 1
-            return f"{who} gaze t={_f(d.get('t'), '.3f')} hit {_vec(d.get('hit'))}"
+            return f"{who} gaze t={_f(d.get('t'), '.3f')} hit {_vec(d.get('hit'))} (wire frame)"
         return None
 
     # -- drones
@@ -130,11 +151,14 @@ class LineFormatter:
         if stream == "capture":
             pose = data.get("pose") or {}
             planned = data.get("planned") or {}
+            actual, want = pose.get("position_ned_m"), planned.get("position_ned_m")
+            off = math.dist(actual, want) if _vec_ok(actual) and _vec_ok(want) else math.nan
             return (
-                f"{who} CAPTURE {data.get('target_id')} image {data.get('image_index')} at "
-                f"{_vec(pose.get('position_ned_m'))} yaw {_f(pose.get('yaw_deg'), '.1f')} deg "
-                f"gimbal {_f(pose.get('gimbal_pitch_deg'), '.1f')} deg (planned {_vec(planned.get('position_ned_m'))} "
-                f"yaw {_f(planned.get('heading_deg'), '.1f')} deg)"
+                f"{who} CAPTURE {data.get('target_id')} image {data.get('image_index')}, {_f(off)} m from the plan\n"
+                f"{who}   at {_at(actual, 'NED')} yaw {_f(pose.get('yaw_deg'), '.1f')} gimbal "
+                f"{_f(pose.get('gimbal_pitch_deg'), '.1f')} deg\n"
+                f"{who}   planned {_at(want, 'NED')} yaw {_f(planned.get('heading_deg'), '.1f')} gimbal "
+                f"{_f(planned.get('gimbal_pitch_deg'), '.1f')} deg"
             )
         kind = d.get("kind")
         if kind == "state":
@@ -154,10 +178,11 @@ class LineFormatter:
             if now_s - self._telemetry_at.get(did, -math.inf) < self.telemetry_every_s:
                 return None
             self._telemetry_at[did] = now_s
+            battery = data.get("battery_fraction")
             return (
-                f"{who} {data.get('flight_mode')} {'armed' if data.get('armed') else 'disarmed'} at "
-                f"{_vec(data.get('position_ned_m'))} yaw {_f(data.get('yaw_deg'), '.0f')} deg battery "
-                f"{_f((data.get('battery_fraction') or math.nan) * 100, '.0f')} % state {data.get('state')}"
+                f"{who} {data.get('state')}, {data.get('flight_mode')} {'armed' if data.get('armed') else 'disarmed'}, "
+                f"battery {_f(battery * 100 if _finite(battery) else None, '.0f')} %\n"
+                f"{who}   at {_at(data.get('position_ned_m'), 'NED')} yaw {_f(data.get('yaw_deg'), '.0f')} deg"
             )
         return None
 
@@ -210,4 +235,56 @@ class Monitor:
             else:
                 line = self.formatter.format(info, doc, time.monotonic() if now_s is None else now_s)
             if line is not None:
-                self.sink(line)
+                for part in line.split("\n"):
+                    self.sink(part)
+
+
+# ----------------------------------------------------------------------------- the bridge's status
+
+
+def status_overview(status: dict) -> list[str]:
+    """Lines saying what a bridge's ``<prefix>/status`` answer shows: uptime, confirmation,
+    each headset (frame, rate, level, drone) and each drone's mission state."""
+    lines = [
+        f"bridge up {_f(status.get('uptime_s'), '.0f')} s, prefix {status.get('prefix')}, "
+        f"confirmation {status.get('confirmation')}"
+    ]
+    headsets = status.get("headsets") or {}
+    for hid, h in sorted(headsets.items()):
+        lines.append(
+            f"[{hid}] {h.get('frame')} frame, {_f(h.get('sample_rate_hz'), '.0f')} Hz, level {h.get('level')}, "
+            f"drone {h.get('drone') or '-'}, {h.get('events_published', 0)} events"
+        )
+    if not headsets:
+        lines.append("no headset seen yet")
+    for did, d in sorted((status.get("drones") or {}).items()):
+        if "error" in d:
+            lines.append(f"[drone {did}] status error: {d['error']}")
+            continue
+        target = f" target {d['target_id']}" if d.get("target_id") else ""
+        queued = d.get("queued")
+        lines.append(f"[drone {did}] mission {d.get('state')}{target}, {len(queued) if isinstance(queued, (list, dict)) else queued or 0} queued")
+    return lines
+
+
+class BridgeWatch:
+    """Says when the bridge stops answering ``<prefix>/status`` and when it answers again."""
+
+    def __init__(self, gone_after_misses: int = 2):
+        self.gone_after_misses = gone_after_misses
+        self._misses = 0
+        self._seen = False
+        self._gone = False
+
+    def observe(self, answered: bool, what: str = "the bridge") -> str | None:
+        """One status poll's outcome; the line to show, if any."""
+        if answered:
+            self._misses = 0
+            back = self._gone
+            self._seen, self._gone = True, False
+            return f"{what} is back" if back else None
+        self._misses += 1
+        if self._seen and not self._gone and self._misses >= self.gone_after_misses:
+            self._gone = True
+            return f"{what} is GONE: no answer on status for {self._misses} polls"
+        return None

@@ -209,12 +209,16 @@ class DroneLink:
 
 
 def journal_path(settings: DroneSettings) -> str:
-    """The drone's journal file: ``journal``, else ``[drones.mission] journal_path`` when set."""
+    """The drone's journal file: ``journal``, else ``[drones.mission] journal_path`` when set,
+    else one in the user's state directory (``bridge.paths``), never the working directory."""
+    from bridge.paths import default_journal
+    from missions.config import MissionConfig
+
     if settings.journal:
         return settings.journal
-    if settings.mission is not None:
+    if settings.mission is not None and settings.mission.journal_path != MissionConfig().journal_path:
         return settings.mission.journal_path
-    return f"gaze-inspect-{settings.id}.sqlite3"
+    return default_journal(settings.id)
 
 
 def build_drone(settings: DroneSettings, on_event: Callable[[Any], None]) -> DroneLink:

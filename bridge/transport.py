@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 from typing import Any, Callable, Iterable
 
@@ -57,9 +58,10 @@ def open_session(settings: ZenohSettings) -> Any:
     try:
         session = zenoh.open(config)
     except zenoh.ZError as e:
+        reason = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", str(e).strip())  # drop zenoh's Rust source location
         raise TransportError(
             f"cannot open the Zenoh session (mode {settings.mode}, connect {list(settings.connect)}, "
-            f"listen {list(settings.listen)}): {e}"
+            f"listen {list(settings.listen)}): {reason}"
         ) from e
     log.info(
         "zenoh session open zid=%s mode=%s listen=%s connect=%s",

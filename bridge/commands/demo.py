@@ -32,10 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.commands.run import configure_logging
+    from bridge.cli import configure_logging
     from bridge.demo import DemoOptions, run_demo, summary_table
 
-    configure_logging("text", "info" if args.verbose else "warning")
+    # The live log shows the mission's warnings as events: only the rest is logged beside it.
+    configure_logging("plain", "info" if args.verbose else "warning", drop_published=not args.verbose)
     options = DemoOptions(
         adapter=args.adapter, seed=args.seed, speed=1.0 if args.realtime else args.speed,
         timeout_s=args.timeout_s, out_dir=args.out, camera=args.camera, record=args.record, foxglove=args.foxglove,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import signal
 import sys
 
@@ -34,13 +33,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+PROGRESS_EVERY_S = 5.0
+SAMPLE_RATE_HZ = 60.0  # the simulated eye tracker's rate (sitl_fixtures.inspector)
+
+
 def run(args: argparse.Namespace) -> int:
-    from bridge.commands.run import configure_logging
+    import json
+
+    from bridge.cli import configure_logging
     from bridge.config import ConfigError
+    from bridge.keys import Keys
     from bridge.transport import Transport, TransportError, settings_from_arguments
     from sitl_fixtures.headset_sim import HeadsetSim, HeadsetSimConfig
 
-    configure_logging("text", "info")
+    configure_logging("plain", "warning")
     config = HeadsetSimConfig(
         headset_id=args.id, scene=args.scene, seed=args.seed, inspector=args.inspector, frame=args.frame,
         speed=args.speed, batch_samples=args.batch, stop_when_found=not args.full_search, feedback=not args.open_loop, save_path=args.save,
@@ -54,9 +60,36 @@ def run(args: argparse.Namespace) -> int:
         return 1
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: sim.stop_event.set())
+
+    def say(line: str) -> None:
+        sys.stdout.write(f"headset-sim {args.id}: {line}\n")
+        sys.stdout.flush()
+
+    def on_event(sample) -> None:  # what the bridge answers: the inspector's MR drone and defects
+        try:
+            doc = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        if str(sample.key_expr).endswith("/defect") and not doc.get("is_update"):
+            say(f"the bridge found defect #{doc.get('defect_id')} ({doc.get('area_m2', 0):.4f} m2)")
+        elif str(sample.key_expr).endswith("/mr_drone") and doc.get("state") == "placed":
+            say(f"MR drone placed for defect #{doc.get('defect_id')}: the inspector moves on")
+
+    keys = Keys(prefix)
+    where = ", ".join(settings.connect or settings.listen) or "scouting"
+    pace = "as fast as possible" if args.speed <= 0 else f"{SAMPLE_RATE_HZ * args.speed:g} Hz ({args.speed:g}x real time)"
+    say(f"inspector {args.inspector} (seed {args.seed}) scanning scene {args.scene!r} with "
+        f"{len(sim.inspector.scene.defects)} defects; gaze on {sim.key} via {where}, {pace}")  # fmt: skip
     try:
-        sim.run(transport)
+        for stream in ("defect", "mr_drone"):
+            transport.subscribe(keys.headset(args.id, stream), on_event)
+        sim.start(transport)
+        while not sim.done.wait(PROGRESS_EVERY_S):
+            say(f"stream time {sim.published_samples / SAMPLE_RATE_HZ:.0f} s of about {sim.duration_s:.0f} s: "
+                f"{sim.published_samples} samples in {sim.published_payloads} payloads")  # fmt: skip
+        sim.stop()
     finally:
         transport.close()
-    logging.getLogger("bridge.headset_sim").info("published samples=%d", sim.published_samples)
+    say(f"done: {sim.published_samples} samples in {sim.published_payloads} payloads"
+        + (f", session saved to {args.save}" if args.save else ""))  # fmt: skip
     return 0

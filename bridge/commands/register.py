@@ -11,12 +11,13 @@ COLUMNS = ("name", "h_x", "h_y", "h_z", "north_m", "east_m", "down_m")
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "register",
-        help="solve the headset-to-NED registration from marker pairs, print the [registration] table",
+        help="solve the headset-to-NED registration from marker pairs, print the [drones.registration] table",
         description="Read marker point pairs from a CSV file with the header "
         f"'{','.join(COLUMNS)}': each marker's headset coordinates (h_x, h_y, h_z, metres) and "
         "its surveyed PX4 local NED position (north_m, east_m, down_m). Solve the gravity-aligned "
-        "transform (yaw + translation, SPEC section 2) by least squares, print the config's "
-        "[registration] TOML table to stdout and the residual of each marker to stderr. Exit 2 "
+        "transform (yaw + translation; both frames share gravity) by least squares, print the "
+        "[drones.registration] TOML table (paste it under the drone's [[drones]] entry) to stdout "
+        "and the residual of each marker to stderr. Exit 2 "
         "when the pairs are degenerate (fewer than 2, or too close together horizontally) or a "
         "residual is above the limit.",
     )
@@ -74,8 +75,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"register: refused: {exc}", file=sys.stderr)
         return 2
     _print_residuals(names, residuals)
-    sys.stdout.write(registration.to_toml())
+    sys.stdout.write(registration_table(registration))
     return 0
+
+
+def registration_table(registration) -> str:
+    """The registration as the config takes it: a sub-table of one ``[[drones]]`` entry."""
+    body = registration.to_toml().removeprefix("[registration]\n")
+    return "# under the drone's [[drones]] entry of the bridge config\n[drones.registration]\n" + body
 
 
 def _print_residuals(names: list[str], residuals) -> None:

@@ -13,7 +13,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "replay",
         help="run a recorded session (JSONL or MCAP) through the pipeline, events to stdout",
-        description="Read gaze samples (SPEC section 3 objects or arrays, one per line), run the "
+        description="Read gaze samples (gaze JSON objects or arrays of them, one per line), run the "
         "pipeline as fast as it can, write one JSON object per event to stdout and a summary "
         "(samples read, rejected by reason, fixations, defects) to stderr. A malformed line is "
         "counted and reported with its line number; the run goes on.",

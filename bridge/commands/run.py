@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import signal
-import sys
 import threading
 import time
 
@@ -25,40 +23,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-format", choices=["text", "json"], default="text", help="text (key=value) or JSON lines (default: text)")
     p.add_argument("--log-level", choices=["debug", "info", "warning", "error"], default="info", help="default: info")
     p.add_argument("--auto-confirm", action="store_true", help="confirm every placed target without the operator (tests, demos)")
-    p.add_argument("--record", metavar="FILE.mcap", help="record every sample under the key prefix (gaze, events, missions, telemetry, captures) to an MCAP file")
+    p.add_argument("--record", metavar="FILE.mcap", help="record every sample under the key prefix (gaze, events, missions, telemetry, captures) to an MCAP file, with Foxglove 3D/map/log channels")
+    p.add_argument("--foxglove", metavar="[HOST:]PORT", help="serve a live Foxglove view (WebSocket: frames, 3D scene, track, map, log) here, e.g. 8765 (loopback) or 0.0.0.0:8765")
     p.set_defaults(run=run)
-
-
-class JsonLineFormatter(logging.Formatter):
-    """One JSON object a record: time, level, logger, message (and the exception, if any)."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        doc = {
-            "t_unix": round(record.created, 6),
-            "level": record.levelname.lower(),
-            "logger": record.name,
-            "msg": record.getMessage(),
-        }
-        if record.exc_info:
-            doc["exc"] = self.formatException(record.exc_info)
-        return json.dumps(doc)
-
-
-def configure_logging(fmt: str = "text", level: str = "info", stream=None) -> None:
-    """Root logging for a command: key=value text lines or JSON lines on stderr."""
-    handler = logging.StreamHandler(stream or sys.stderr)
-    if fmt == "json":
-        handler.setFormatter(JsonLineFormatter())
-    else:
-        handler.setFormatter(logging.Formatter("%(asctime)s level=%(levelname)s logger=%(name)s %(message)s"))
-    root = logging.getLogger()
-    root.handlers[:] = [handler]
-    root.setLevel(level.upper())
 
 
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from bridge.cli import configure_logging
     from bridge.config import ConfigError, load_config
     from bridge.runtime import BridgeRuntime
     from bridge.transport import TransportError
@@ -72,6 +45,14 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.auto_confirm:
         config = replace(config, confirmation="auto")
+    if args.foxglove:
+        from bridge.foxglove import parse_host_port
+
+        try:
+            parse_host_port(args.foxglove)
+        except ValueError as e:
+            log.error("%s", e)
+            return 2
 
     stop = threading.Event()
 
@@ -82,13 +63,19 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     runtime = BridgeRuntime(config)
-    recorder = None
+    recorder = live = None
     started = time.monotonic()
     try:
         if args.record:
             from bridge.recording import record_runtime
 
             recorder = record_runtime(runtime, args.record)
+            log.info("recording to %s", recorder.path.resolve())
+        if args.foxglove:
+            from bridge.foxglove import serve_runtime
+
+            live = serve_runtime(runtime, args.foxglove)
+            log.info("foxglove live view on %s", live.url)
         runtime.start()
     except TransportError as e:
         log.error("zenoh error: %s", e)
@@ -103,5 +90,8 @@ def run(args: argparse.Namespace) -> int:
         runtime.stop()
         if recorder is not None:
             recorder.close()
+            log.info("recorded to %s", recorder.path.resolve())
+        if live is not None:
+            live.close()
     log.info("exit after uptime_s=%.1f", time.monotonic() - started)
     return 0

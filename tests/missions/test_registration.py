@@ -130,20 +130,22 @@ def marker_rows(truth: Registration, frame_flip_y: bool = False):
 
 def test_register_command_prints_the_toml_table(tmp_path, capsys):
     from bridge.cli import main
+    from bridge.commands.register import registration_table
 
     truth = Registration(-75.0, (3.0, 4.0, -0.5))
     assert main(["register", write_pairs(tmp_path, marker_rows(truth))]) == 0
     out, err = capsys.readouterr()
-    assert out == truth.to_toml()
+    assert out == registration_table(truth)
     assert "residual A: 0.000 m" in err and "residual C:" in err and "rms" in err
 
 
 def test_register_command_takes_unity_coordinates(tmp_path, capsys):
     from bridge.cli import main
+    from bridge.commands.register import registration_table
 
     truth = Registration(20.0, (1.0, 2.0, 0.0))
     assert main(["register", "--frame", "unity", write_pairs(tmp_path, marker_rows(truth, frame_flip_y=True))]) == 0
-    assert capsys.readouterr().out == truth.to_toml()
+    assert capsys.readouterr().out == registration_table(truth)
 
 
 def test_register_command_refuses_with_exit_2(tmp_path, capsys):
