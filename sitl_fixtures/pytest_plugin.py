@@ -1,6 +1,7 @@
 """Pytest fixtures for the fake PX4 autopilot: ``fake_px4`` and ``fake_px4_factory``.
 
-Enable with ``pytest_plugins = ["sitl_fixtures.pytest_plugin"]`` in a conftest.py. Each fake
+Installing the package enables them in any project's tests (a ``pytest11`` entry point; see
+docs/integrators.md); ``pytest -p no:sitl_fixtures.pytest_plugin`` turns them off. Each fake
 binds a free UDP port on 127.0.0.1, so tests can run side by side.
 """
 

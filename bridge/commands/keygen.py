@@ -12,8 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="write a new 32-byte MAVLink 2 signing key to a file (mode 0600)",
         description="Generate a random 32-byte MAVLink 2 signing key and write it as 64 hex digits "
         "to FILE, readable by its owner only. Point [[drones]] signing_key_file at it, and load "
-        "the same key into the autopilot (PX4: the MAVLink shell's `mavlink` signing setup, or a "
-        "ground station's signing dialog). Prints the key's fingerprint, never the key.",
+        "the same key into the autopilot with `gaze-inspect signing-setup --url URL FILE`. Prints "
+        "the key's fingerprint, never the key.",
     )
     p.add_argument("file", metavar="FILE", help="key file to create")
     p.add_argument("--force", action="store_true", help="replace FILE if it exists")

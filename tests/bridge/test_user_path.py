@@ -266,3 +266,15 @@ def test_plain_monitor_finds_the_bridge_and_says_when_it_goes(tmp_path, monkeypa
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)
                 p.wait(20)
+
+
+def test_another_projects_tests_get_fake_px4_by_installing_the_package(tmp_path):
+    """A test directory with no conftest and no plugin list uses ``fake_px4``: the pytest11
+    entry point of the installed package provides it (docs/integrators.md)."""
+    (tmp_path / "test_other.py").write_text(
+        "def test_uses_the_fake(fake_px4):\n"
+        "    assert fake_px4.port > 0 and fake_px4.mavsdk_url.startswith('udp')\n"
+    )
+    done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0 and "1 passed" in done.stdout, done.stdout[-2000:] + done.stderr[-2000:]
