@@ -26,12 +26,12 @@ import math
 import queue
 import threading
 import time
-from collections import OrderedDict
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections import OrderedDict, deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
-from missions.config import MissionConfig
+from missions.config import GEOFENCE_ACTIONS, MissionConfig
 from missions.envelope import SafetyEnvelope
 from missions.events import MissionEvent, TargetDecision, json_ready
 from missions.journal import Journal
@@ -55,6 +55,7 @@ _AIRBORNE_STATES = frozenset({TAKEOFF, TRANSIT, APPROACH, SETTLE, CAPTURE, HOLDI
 _PAUSABLE = frozenset({PREFLIGHT, TRANSIT, APPROACH, SETTLE, CAPTURE, HOLDING})
 _LINK_POLL_S = 0.005  # tick period while the link is lost, to react at once when it returns
 _RTL_RETRY_S = 2.0
+_BLOCKED_REPLAN_S = 0.25  # how often targets waiting for an inspector to step back are planned again
 _TRANSIENT_RESULTS = frozenset({"TIMEOUT", "TEMPORARILY_REJECTED", "IN_PROGRESS"})
 
 
@@ -66,10 +67,41 @@ class _Active:
     vehicle_target: VehicleTarget
     path: Path
     s_m: float = 0.0
-    settle_since: float | None = None
     settle_started: float = 0.0
     capture_tries: int = 0
+    settle_tries: int = 1  # the try of settling now under way
+    settle_window: deque = field(default_factory=deque)  # (t, position, speed) over the last dwell_s
     setpoint_sent: bool = False  # its first setpoint goes out at once, not at the stream's next period
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """What `Mission._plan` found for a target: a flyable viewpoint and path, or why not."""
+
+    target: InspectionTarget | None = None  # at the chosen viewpoint
+    vehicle_target: VehicleTarget | None = None
+    path: Path | None = None
+    reason: str = ""
+    blocked: bool = False  # nothing flyable only because an inspector's keep-out is in the way
+
+    def __bool__(self) -> bool:
+        return self.path is not None
+
+
+def window_settled(window: deque, now: float, vt: VehicleTarget, config: MissionConfig) -> tuple[bool, float, float]:
+    """(settled, mean position error m, mean speed m/s) of the telemetry window ``window`` of
+    ``(t, position, speed)``: it must span ``dwell_s`` and its mean position be within
+    ``pos_tol_m`` of the target and its mean speed under ``settle_speed_m_s``."""
+    while window and window[0][0] < now - config.dwell_s:
+        window.popleft()
+    if not window:
+        return False, math.inf, math.inf
+    count = len(window)
+    mean = tuple(sum(p[i] for _, p, _ in window) / count for i in range(3))
+    error = math.dist(mean, vt.position_ned_m)
+    speed = sum(v for _, _, v in window) / count
+    spans = window[0][0] <= now - config.dwell_s + 1.5 / config.tick_hz  # within a tick of the full window
+    return spans and error <= config.pos_tol_m and speed <= config.settle_speed_m_s, error, speed
 
 
 def settle_errors(vs: VehicleState, vt: VehicleTarget) -> tuple[float, float, float, float]:
@@ -135,6 +167,12 @@ class Mission:
         # its first setpoint is out (they cost journal commits and publishes, not the order)
         self._deferred: tuple[int, list[MissionEvent]] | None = None
         self._counts = {"captures": 0, "done": 0, "failed": 0, "skipped": 0, "rejected": 0}
+        self._inspectors: dict[str, Ned] = {}  # headset id -> its eyes in NED, live from the gaze origins
+        self._blocked: dict[str, str] = {}  # target id -> why it waits (the keep-out), announced once
+        self._replan_after_s = -math.inf
+        self._home_ned_m: Ned | None = None  # PX4's HOME_POSITION
+        self._rtl_return_alt_m: float | None = None  # PX4's RTL_RETURN_ALT as read back (None: not yet)
+        self._autopilot_ready_boot: int | None = None  # the boot whose RTL and geofence were set and checked
 
     # ------------------------------------------------------------------ public API
 
@@ -175,19 +213,28 @@ class Mission:
                 return self._decide(target, False, "already captured (journal): not flown again", journal=False)
             if self._active is not None and self._active.target.target_id == tid:
                 return self._decide(target, False, f"being flown now (revision {self._active.target.revision})", journal=False)
-            try:
-                vt = self._vehicle_target(target)
-            except TargetUnreachable as exc:
-                return self._decide(target, False, f"unreachable: {exc}")
-            verdict = self.envelope.check(vt, self._static_path(vt).waypoints)
-            if not verdict:
-                return self._decide(target, False, f"outside the safety envelope: {verdict.reason}")
+            plan = self._plan(target, None)
+            if not plan and not plan.blocked:
+                return self._decide(target, False, plan.reason)
             previous = self._queue.get(tid)
             self._queue[tid] = target
             reason = "queued" if previous is None else f"replaced queued revision {previous.revision}"
-            decision = self._decide(target, True, reason)
+            if plan.blocked:
+                reason += f"; waits: blocked by the keep-out, step back ({plan.reason})"
+            decision = self._decide(target, True, reason, plan)
+            if plan.blocked:
+                self._announce_blocked(target, plan.reason)
         self._wake.set()
         return decision
+
+    def update_inspector(self, headset_id: str, eye_m: Sequence[float] | None) -> None:
+        """The latest eye position (frame H) of a headset flying with this drone, from its gaze
+        origins; the keep-out follows it from now on, also mid-flight (None: forget it)."""
+        with self._lock:
+            if eye_m is None:
+                self._inspectors.pop(headset_id, None)
+            else:
+                self._inspectors[headset_id] = self.registration.to_ned(tuple(eye_m))
 
     def command(self, name: str) -> None:
         """Operator command: pause, resume, skip, abort (PX4 Hold now), return (RTL)."""
@@ -266,9 +313,15 @@ class Mission:
         vs = self.vehicle.state()
         with self._lock:
             self._last_vs = vs
+        if vs.home_ned_m is not None and vs.home_ned_m != self._home_ned_m:
+            self._home_ned_m = vs.home_ned_m
+            if vs.home_ned_m[2] != self.envelope.home_down_m:
+                log.info("home at local down %.2f m: heights are measured from it", vs.home_ned_m[2])
+                self.envelope = self.envelope.at_home(vs.home_ned_m[2])
         self._handle_commands(now, vs)
         if self._state not in (IDLE, CONNECTING, FAILED) and (
             self._check_reboot(vs) or self._check_link(now, vs) or self._check_battery(now, vs) or self._check_left_offboard(now, vs)
+            or self._check_keepout(now)
         ):
             self._telemetry(now, vs)
             return
@@ -427,6 +480,30 @@ class Mission:
         self._return_to_launch(now, "battery low")
         return True
 
+    def _check_keepout(self, now: float) -> bool:
+        """An inspector who walks into what is left of the flight (the setpoint, the path ahead,
+        the target, the camera's line of sight) makes the mission hold where it is; it goes on
+        once they are clear."""
+        active = self._active
+        if active is None or self._setpoint is None:
+            return False
+        paused_here = self._state == PAUSED and self._pause_cause == "keepout"
+        if not paused_here and self._state not in (TRANSIT, APPROACH, SETTLE, CAPTURE):
+            return False
+        ahead = [self._setpoint[0], *(p for p, s_m in zip(active.path.waypoints, active.path.cumulative_m) if s_m > active.s_m)]
+        reason = self.envelope.keepout_reason(active.vehicle_target, ahead, self._eyes(active.target))
+        if reason is None:
+            if paused_here:
+                self._blocked.pop(active.target.target_id, None)
+                self._unpause(now, "the inspector is clear of the keep-out")
+                return True
+            return False
+        if not paused_here:
+            self._announce_blocked(active.target, reason)
+            resume = CAPTURE_RESUME.get(self._state, self._state)
+            self._pause(resume, "keepout", f"holding: an inspector is in the way ({reason})")
+        return True
+
     def _check_left_offboard(self, now: float, vs: VehicleState) -> bool:
         if not self._offboard or not vs.connected:
             return False
@@ -464,9 +541,27 @@ class Mission:
             self._set_state(PREFLIGHT, "journal's targets wait for the operator (resume)" if self._need_operator else "")
 
     def _tick_preflight(self, now: float, vs: VehicleState, dt: float) -> None:
-        if not self._queue or self._need_operator:
+        if not self._queue or self._need_operator or now < self._replan_after_s:
             return
-        problems = self._preflight_problems(vs)
+        with self._lock:
+            queued = list(self._queue.values())
+        plans = [(t, self._plan(t, None)) for t in queued]
+        if not any(plan for _, plan in plans):  # nothing to fly yet: do not take off
+            waiting = []
+            for target, plan in plans:
+                if plan.blocked:
+                    self._announce_blocked(target, plan.reason)
+                    waiting.append(target.target_id)
+                else:
+                    with self._lock:
+                        self._queue.pop(target.target_id, None)
+                    self._reject_queued(target, plan.reason)
+            self._replan_after_s = now + _BLOCKED_REPLAN_S
+            reason = f"waiting: {', '.join(waiting)} blocked by the keep-out: step back" if waiting else ""
+            if waiting and self._reason != reason:
+                self._set_state(PREFLIGHT, reason)
+            return
+        problems = self._preflight_problems(vs) or self._autopilot_problems(vs)
         if problems:
             self._reason = "; ".join(problems)
             self._warn(f"pre-flight: {self._reason}")
@@ -480,14 +575,57 @@ class Mission:
             problems.append("no autopilot heartbeat")
         if not vs.position_valid:
             problems.append("no valid local position")
+        if vs.home_ned_m is None:
+            problems.append("home position unknown (no HOME_POSITION): heights are measured from home")
         if not math.isfinite(vs.battery_fraction):
             problems.append("battery state unknown")
         elif vs.battery_fraction < cfg.battery_min_fraction:
             problems.append(f"battery {vs.battery_fraction:.0%} below {cfg.battery_min_fraction:.0%}")
-        column = (vs.position_ned_m[0], vs.position_ned_m[1], -cfg.transit_altitude_m)
+        column = (vs.position_ned_m[0], vs.position_ned_m[1], self.envelope.down_m(cfg.transit_altitude_m))
         reason = self.envelope.outside_reason(column)
         if vs.position_valid and reason:
             problems.append(f"take-off column: {reason}")
+        return problems
+
+    def _autopilot_problems(self, vs: VehicleState) -> list[str]:
+        """Once per autopilot boot, before the first flight: write what the config says of PX4's
+        return to launch and geofence over the parameter and fence protocols, read it back, and
+        refuse to fly when PX4's RTL from here would leave the envelope (targets are checked
+        against it as they come)."""
+        if self._autopilot_ready_boot == vs.boot_count or vs.home_ned_m is None:
+            return []
+        cfg, env = self.config, self.envelope.config
+        problems: list[str] = []
+
+        def set_param(name: str, value: float) -> None:
+            result = self._read(f"set {name}", self.vehicle.set_param(name, value))
+            if not result.accepted:
+                problems.append(f"{name} = {value:g} was not taken: {result.result} {result.detail}".strip())
+
+        if cfg.rtl_return_alt_m is not None:
+            set_param("RTL_RETURN_ALT", cfg.rtl_return_alt_m)
+            set_param("RTL_DESCEND_ALT", cfg.rtl_return_alt_m)
+        if env.autopilot_geofence:
+            result = self._read("geofence", self.vehicle.upload_geofence(self.envelope.autopilot_fence_ne_m()))
+            if not result.accepted:
+                problems.append(f"geofence upload refused: {result.result} {result.detail}".strip())
+            set_param("GF_MAX_VER_DIST", env.max_height_m + env.autopilot_fence_margin_m)
+            set_param("GF_ACTION", GEOFENCE_ACTIONS[env.geofence_action])
+        rtl_alt, rtl_type = self.vehicle.get_param("RTL_RETURN_ALT"), self.vehicle.get_param("RTL_TYPE")
+        if rtl_alt is None or rtl_type is None:
+            problems.append("cannot read RTL_RETURN_ALT and RTL_TYPE: PX4's return to launch cannot be checked")
+        elif rtl_type != 0:
+            problems.append(f"RTL_TYPE = {rtl_type:g}: only a straight return home (0) can be checked against the envelope")
+        else:
+            reason, _ = self.envelope.rtl_reason(vs.position_ned_m, vs.home_ned_m, rtl_alt, [])
+            if reason:
+                problems.append(f"{reason} (set [mission] rtl_return_alt_m)")
+            else:
+                self._rtl_return_alt_m = rtl_alt
+        if not problems:
+            self._autopilot_ready_boot = vs.boot_count
+            fence = f"; geofence {env.geofence_action} on leaving the envelope + {env.autopilot_fence_margin_m:g} m" if env.autopilot_geofence else ""
+            self._set_state(self._state, f"autopilot set up: RTL_RETURN_ALT {rtl_alt:g} m above home{fence}")
         return problems
 
     def _tick_arming(self, now: float, vs: VehicleState, dt: float) -> None:
@@ -509,7 +647,7 @@ class Mission:
 
     def _tick_takeoff(self, now: float, vs: VehicleState, dt: float) -> None:
         cfg = self.config
-        height = -vs.position_ned_m[2]
+        height = self.envelope.height_m(vs.position_ned_m)
         if height >= cfg.transit_altitude_m - cfg.takeoff_tol_m and abs(vs.velocity_ned_m_s[2]) < cfg.settle_speed_m_s:
             self._set_state(HOLDING, "take-off complete")
         elif now - self._entered_s > cfg.takeoff_timeout_s:
@@ -519,7 +657,7 @@ class Mission:
     def _tick_holding(self, now: float, vs: VehicleState, dt: float) -> None:
         if self._need_operator or not self._ensure_offboard(now, vs):
             return
-        if self._queue:
+        if self._queue and now >= self._replan_after_s:
             # The target is journaled active before it is flown; its events ("active", TRANSIT)
             # follow its first setpoint, which goes out now, one tick along its path.
             self._deferred = (threading.get_ident(), [])
@@ -555,8 +693,7 @@ class Mission:
         active = self._active
         assert active is not None
         if self._move_setpoint(now, vs, dt, active) and active.s_m >= active.path.length_m:
-            active.settle_since = None
-            active.settle_started = now
+            self._start_settle(active, now)
             self._set_state(SETTLE)
 
     def _tick_settle(self, now: float, vs: VehicleState, dt: float) -> None:
@@ -565,25 +702,35 @@ class Mission:
         cfg = self.config
         active = self._active
         assert active is not None
-        pos_err, yaw_err, gimbal_err, speed = settle_errors(vs, active.vehicle_target)
-        settled = (
-            pos_err <= cfg.pos_tol_m and yaw_err <= cfg.yaw_tol_deg and gimbal_err <= cfg.gimbal_tol_deg
-            and speed <= cfg.settle_speed_m_s
-        )
-        if settled:
-            if active.settle_since is None:
-                active.settle_since = now
-            if now - active.settle_since >= cfg.dwell_s:
-                self._set_state(CAPTURE)
+        vt = active.vehicle_target
+        pos_err, yaw_err, gimbal_err, speed = settle_errors(vs, vt)
+        active.settle_window.append((now, vs.position_ned_m, speed))
+        settled, mean_err, mean_speed = window_settled(active.settle_window, now, vt, cfg)
+        if settled and yaw_err <= cfg.yaw_tol_deg and gimbal_err <= cfg.gimbal_tol_deg:
+            self._set_state(CAPTURE)
             return
-        active.settle_since = None
-        if now - active.settle_started > cfg.settle_timeout_s:
-            self._finish_active(
-                "failed",
-                f"did not settle within {cfg.settle_timeout_s:.0f} s: position error {pos_err:.2f} m, "
-                f"yaw error {yaw_err:.1f} deg, gimbal error {gimbal_err:.1f} deg, speed {speed:.2f} m/s",
-            )
+        if now - active.settle_started <= cfg.settle_timeout_s:
+            return
+        why = (
+            f"did not settle within {cfg.settle_timeout_s:.0f} s (try {active.settle_tries} of {cfg.settle_tries}): "
+            f"mean position error {mean_err:.2f} m, mean speed {mean_speed:.2f} m/s over {cfg.dwell_s:g} s, "
+            f"yaw error {yaw_err:.1f} deg, gimbal error {gimbal_err:.1f} deg"
+        )
+        if active.settle_tries >= cfg.settle_tries:
+            self._finish_active("failed", why)
             self._next_target(now)
+            return
+        active.settle_tries += 1
+        self._warn(f"{why}; flying the approach again", once=False)
+        self._emit("target", {"target_id": vt.target_id, "revision": active.target.revision, "decision": "retry",
+                              "reason": why, "try": active.settle_tries, "tries": cfg.settle_tries})
+        active.s_m = min(active.s_m, active.path.approach_start_m)
+        self._set_state(APPROACH, f"settle try {active.settle_tries} of {cfg.settle_tries}")
+
+    @staticmethod
+    def _start_settle(active: _Active, now: float) -> None:
+        active.settle_window.clear()
+        active.settle_started = now
 
     def _tick_capture(self, now: float, vs: VehicleState, dt: float) -> None:
         if not self._ensure_offboard(now, vs):
@@ -688,44 +835,107 @@ class Mission:
         return True
 
     def _next_target(self, now: float) -> None:
-        """Start the next queued target that passes the envelope from here, or hold."""
+        """Start the first queued target with a flyable viewpoint from here; reject those that
+        have none for a reason other than the keep-out; hold while the rest wait for the
+        inspector to step back."""
         start = self._setpoint[0] if self._setpoint else (self._last_vs.position_ned_m if self._last_vs else (0.0, 0.0, 0.0))
-        while True:
-            with self._lock:
-                if not self._queue:
-                    self._active = None
-                    break
-                _, target = self._queue.popitem(last=False)
-            try:
-                vt = self._vehicle_target(target)
-            except TargetUnreachable as exc:
-                self._reject_queued(target, f"unreachable: {exc}")
+        with self._lock:
+            queued = list(self._queue.values())
+        waiting: list[str] = []
+        for target in queued:
+            plan = self._plan(target, start)
+            if not plan:
+                if plan.blocked:
+                    self._announce_blocked(target, plan.reason)
+                    waiting.append(target.target_id)
+                    continue
+                with self._lock:
+                    self._queue.pop(target.target_id, None)
+                self._reject_queued(target, f"from here: {plan.reason}")
                 continue
-            active = self._plan_active(target, vt, start)
-            verdict = self.envelope.check(vt, active.path.waypoints)
-            if not verdict:
-                self._reject_queued(target, f"outside the safety envelope from here: {verdict.reason}")
-                continue
+            assert plan.target is not None and plan.vehicle_target is not None and plan.path is not None
             with self._lock:
-                self._active = active
+                self._queue.pop(target.target_id, None)
+                self._active = _Active(plan.target, plan.vehicle_target, plan.path)
+            self._blocked.pop(target.target_id, None)
+            vt = plan.vehicle_target
             self.journal.set_state(target.target_id, "active", vehicle_target=vt.to_dict())
             self._emit("target", {"target_id": target.target_id, "revision": target.revision, "decision": "active",
-                                  "vehicle_target": vt.to_dict()})
+                                  "vehicle_target": vt.to_dict(), **_viewpoint_summary(plan.target)})
             self._set_state(TRANSIT)
             return
-        self._set_state(HOLDING, "queue empty: holding position")
+        with self._lock:
+            self._active = None
+        if waiting:
+            self._replan_after_s = now + _BLOCKED_REPLAN_S
+            reason = f"waiting: {', '.join(waiting)} blocked by the keep-out: step back"
+            if self._state != HOLDING or self._reason != reason:
+                self._set_state(HOLDING, reason)
+        else:
+            self._set_state(HOLDING, "queue empty: holding position")
 
-    def _plan_active(self, target: InspectionTarget, vt: VehicleTarget, start: Ned) -> _Active:
+    def _plan(self, target: InspectionTarget, start: Ned | None) -> _Plan:
+        """The first of the target's viewpoints (its own, then the alternatives) that is
+        reachable with a path inside the envelope and clear of every inspector, trying the
+        approach along the normal from ``approach_distance_m`` out, then half that, then none
+        (a descent straight to the viewpoint, when an inspector stands on the approach).
+        ``start`` None: only the part of the path that does not depend on the vehicle (from the
+        transit height above the approach point)."""
         cfg = self.config
-        return _Active(target, vt, plan_path(start, vt, cfg.transit_altitude_m, cfg.approach_distance_m))
+        eyes = self._eyes(target)
+        rtl_alt = self._rtl_return_alt_m
+        home = self._home_ned_m
+        first_failure: _Plan | None = None
+        blocked: _Plan | None = None
+        for candidate in target.candidates():
+            try:
+                vt = self._vehicle_target(candidate)
+            except TargetUnreachable as exc:
+                if first_failure is None:
+                    first_failure = _Plan(reason=f"unreachable: {exc}")
+                continue
+            for approach_m in dict.fromkeys((cfg.approach_distance_m, cfg.approach_distance_m / 2.0, 0.0)):
+                if start is None:
+                    n = vt.surface_normal_ned
+                    above = [p + k * approach_m for p, k in zip(vt.position_ned_m, n)]
+                    origin = (above[0], above[1], self.envelope.down_m(cfg.transit_altitude_m))
+                else:
+                    origin = start
+                path = plan_path(origin, vt, cfg.transit_altitude_m, approach_m, self.envelope.home_down_m)
+                verdict = self.envelope.check(vt, path.waypoints, eyes)
+                keepout = verdict.keepout
+                reason = verdict.reason
+                if verdict and rtl_alt is not None and home is not None:
+                    reason, keepout = self.envelope.rtl_reason(vt.position_ned_m, home, rtl_alt, eyes)
+                    reason = reason or ""
+                if not reason:
+                    return _Plan(candidate, vt, path)
+                failure = _Plan(reason=f"outside the safety envelope: {reason}", blocked=keepout)
+                if keepout and blocked is None:
+                    blocked = failure
+                elif not keepout and first_failure is None:
+                    first_failure = failure
+        if blocked is not None:
+            return blocked
+        assert first_failure is not None  # a target has at least its own viewpoint
+        return first_failure
 
-    def _static_path(self, vt: VehicleTarget) -> Path:
-        """The part of any path to ``vt`` that does not depend on where the vehicle is."""
-        cfg = self.config
-        n = vt.surface_normal_ned
-        approach = [p + k * cfg.approach_distance_m for p, k in zip(vt.position_ned_m, n)]
-        column_top = (approach[0], approach[1], -cfg.transit_altitude_m)
-        return plan_path(column_top, vt, cfg.transit_altitude_m, cfg.approach_distance_m)
+    def _eyes(self, target: InspectionTarget) -> list[Ned]:
+        """Every inspector's eyes the keep-out must respect: the live ones, and for a headset not
+        heard from live, where the target says they stood."""
+        with self._lock:
+            eyes = dict(self._inspectors)
+        if target.headset_id not in eyes and target.inspector_position_m is not None:
+            eyes[target.headset_id] = self.registration.to_ned(target.inspector_position_m)
+        return list(eyes.values())
+
+    def _announce_blocked(self, target: InspectionTarget, reason: str) -> None:
+        """Tell the headset once per blocked spell that the target waits for the inspector."""
+        if self._blocked.get(target.target_id) == reason:
+            return
+        self._blocked[target.target_id] = reason
+        self._emit("target", {"target_id": target.target_id, "revision": target.revision, "decision": "blocked",
+                              "reason": f"blocked by the keep-out: step back ({reason})"})
 
     def _vehicle_target(self, target: InspectionTarget) -> VehicleTarget:
         cfg = self.config
@@ -734,7 +944,20 @@ class Mission:
         )
 
     def _return_to_launch(self, now: float, reason: str) -> None:
+        """PX4's RTL, only when its path from here stays in the envelope and clear of every
+        inspector; otherwise hold where we are and say why (the operator lands by hand)."""
         self._rtl_tried_s = now
+        vs = self._last_vs
+        if self._rtl_return_alt_m is not None and self._home_ned_m is not None and vs is not None:
+            with self._lock:
+                eyes = list(self._inspectors.values())
+            unsafe, _ = self.envelope.rtl_reason(vs.position_ned_m, self._home_ned_m, self._rtl_return_alt_m, eyes)
+            if unsafe:
+                self._warn(f"{reason}: RTL refused, {unsafe}; holding position", once=False)
+                if self._state in _OFFBOARD_STATES and self._state != HOLDING:
+                    self._requeue_active()
+                    self._set_state(HOLDING, f"{reason}: RTL would be unsafe; holding")
+                return
         result = self._read("rtl", self.vehicle.return_to_launch())
         if not result.accepted:
             self._warn(f"RTL refused: {result.result} {result.detail}".strip(), once=False)
@@ -793,8 +1016,7 @@ class Mission:
         self._pause_cause = ""
         state = self._resume_state
         if state == SETTLE and self._active is not None:
-            self._active.settle_since = None
-            self._active.settle_started = now
+            self._start_settle(self._active, now)
         if state in (TRANSIT, APPROACH, SETTLE, CAPTURE) and self._active is None:
             state = HOLDING
         self._set_state(state, reason)
@@ -827,14 +1049,20 @@ class Mission:
         self.journal.set_state(target.target_id, "rejected", reason)
         self._emit("target", {"target_id": target.target_id, "revision": target.revision, "decision": "rejected", "reason": reason})
 
-    def _decide(self, target: InspectionTarget, accepted: bool, reason: str, journal: bool = True) -> TargetDecision:
+    def _decide(self, target: InspectionTarget, accepted: bool, reason: str, plan: _Plan | None = None,
+                journal: bool = True) -> TargetDecision:
         if journal:
             self.journal.put_target(target, "queued" if accepted else "rejected", "" if accepted else reason)
         if not accepted:
             with self._lock:
                 self._counts["rejected"] += 1
-        self._emit("target", {"target_id": target.target_id, "revision": target.revision,
-                              "decision": "accepted" if accepted else "rejected", "reason": reason})
+        data = {"target_id": target.target_id, "revision": target.revision,
+                "decision": "accepted" if accepted else "rejected", "reason": reason}
+        if plan is not None and plan.target is not None:
+            data.update(_viewpoint_summary(plan.target))
+        if plan is not None and plan.blocked:
+            data["blocked"] = True
+        self._emit("target", data)
         return TargetDecision(accepted, reason, target.target_id)
 
     def _record_capture(self, active: _Active, result: CaptureResult, vs: VehicleState) -> None:
@@ -933,6 +1161,12 @@ class Mission:
 
 # A pause while capturing resumes by settling again (the photo was not taken).
 CAPTURE_RESUME = {CAPTURE: SETTLE}
+
+
+def _viewpoint_summary(target: InspectionTarget) -> dict[str, Any]:
+    """The viewpoint a target flies to, for its events: kind, incidence and why."""
+    return {"viewpoint": target.viewpoint, "incidence_deg": target.incidence_deg, "viewpoint_reason": target.viewpoint_reason,
+            "standoff_m": target.standoff_m}
 
 
 def _vehicle_summary(vs: VehicleState) -> dict[str, Any]:

@@ -31,6 +31,7 @@ class ScriptedVehicle:
     mode: str = "HOLD"
     landed: bool = True
     position: tuple = (0.0, 0.0, 0.0)
+    home: tuple | None = (0.0, 0.0, 0.0)  # HOME_POSITION's local NED (None: not heard)
     yaw_deg: float = 0.0
     battery: float = 0.9
     gimbal_pitch: float = math.nan
@@ -46,6 +47,10 @@ class ScriptedVehicle:
     takeoff_alt: float = 0.0
     images: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
+    # PX4 v1.16's defaults of what the mission reads and writes; None = not answered
+    params: dict = field(default_factory=lambda: {"RTL_RETURN_ALT": 60.0, "RTL_DESCEND_ALT": 30.0, "RTL_TYPE": 0.0,
+                                                  "GF_ACTION": 2.0, "GF_MAX_VER_DIST": 0.0})
+    geofence: list | None = None
 
     def _call(self, name: str, *args) -> None:
         self.calls.append((self.clock(), name, args, self.mode))
@@ -59,9 +64,10 @@ class ScriptedVehicle:
             if self.streaming is not None:
                 self.setpoints.append((self.clock(), self.streaming[0], self.streaming[1], self.mode))
             if self.mode == "TAKEOFF":
-                self._move_to((self.position[0], self.position[1], -self.takeoff_alt), dt)
+                goal_down = (self.home[2] if self.home else 0.0) - self.takeoff_alt
+                self._move_to((self.position[0], self.position[1], goal_down), dt)
                 self.landed = False
-                if abs(self.position[2] + self.takeoff_alt) < 1e-6:
+                if abs(self.position[2] - goal_down) < 1e-6:
                     self.mode = "HOLD"
             elif self.mode == "OFFBOARD" and self.streaming is not None:
                 self._move_to(self.streaming[0], dt)
@@ -91,7 +97,7 @@ class ScriptedVehicle:
                 flight_mode=self.mode, landed=self.landed, position_valid=self.position_valid,
                 position_ned_m=self.position, velocity_ned_m_s=(0.0, 0.0, 0.0), yaw_deg=self.yaw_deg,
                 battery_fraction=self.battery, gimbal_pitch_deg=self.gimbal_pitch, gimbal_yaw_deg=0.0,
-                boot_count=self.boot_count,
+                boot_count=self.boot_count, home_ned_m=self.home,
             )
 
     def arm(self) -> CommandResult:
@@ -157,6 +163,22 @@ class ScriptedVehicle:
         self.images += 1
         return CaptureResult(True, "CAPTURED", image_index=self.images, file_url=f"file:///img{self.images}.jpg",
                              position_ned_m=self.position)
+
+    def get_param(self, name: str) -> float | None:
+        self._call("get_param", name)
+        return self.params.get(name)
+
+    def set_param(self, name: str, value: float) -> CommandResult:
+        self._call("set_param", name, value)
+        if name not in self.params:
+            return CommandResult("param", False, "TIMEOUT", f"{name} not answered")
+        self.params[name] = float(value)
+        return CommandResult("param", True, "ACCEPTED")
+
+    def upload_geofence(self, polygon_ne_m) -> CommandResult:
+        self._call("upload_geofence", tuple(map(tuple, polygon_ne_m)))
+        self.geofence = [tuple(v) for v in polygon_ne_m]
+        return CommandResult("geofence", True, "ACCEPTED")
 
     def close(self) -> None:
         self._call("close")
