@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import textwrap
 import threading
 import time
 from typing import Any, Callable
@@ -50,6 +51,14 @@ def _vec(v: Any, fmt: str = ".2f") -> str:
 LINE_WIDTH = 88  # 100 columns less an 11-column time stamp ("12:34:56.7 " or the demo's "   12.3 s  ")
 
 
+def _fit(line: str, who: str) -> str:
+    """``line`` wrapped at word boundaries to ``LINE_WIDTH``, continuing under the speaker (a long
+    reason or warning text)."""
+    if len(line) <= LINE_WIDTH:
+        return line
+    return "\n".join(textwrap.wrap(line, LINE_WIDTH, subsequent_indent=f"{who}   ", break_on_hyphens=False))
+
+
 def _at(v: Any, frame: Any) -> str:
     """A position with its frame: ``unity (x, y, z)``, ``NED (n, e, d)``."""
     return f"{frame or '?'} {_vec(v)}"
@@ -76,14 +85,15 @@ class LineFormatter:
         self._gaze_count: dict[str, int] = {}
 
     def format(self, info: KeyInfo, doc: Any, now_s: float) -> str | None:
-        """The line for one payload, or None when it is not worth a line now."""
+        """The line(s) for one payload (``\n`` between lines), or None when not worth a line now."""
         if not isinstance(doc, dict):
             return None
+        text = None
         if info.kind == "headset":
-            return self._headset(info.id or "?", info.stream or "", doc, now_s)
-        if info.kind == "drone":
-            return self._drone(info.id or "?", info.stream or "", doc, now_s)
-        return None
+            text, who = self._headset(info.id or "?", info.stream or "", doc, now_s), f"[{info.id}]"
+        elif info.kind == "drone":
+            text, who = self._drone(info.id or "?", info.stream or "", doc, now_s), f"[drone {info.id}]"
+        return None if text is None else "\n".join(_fit(line, who) for line in text.split("\n"))
 
     # -- headsets
 

@@ -179,6 +179,8 @@ def test_monitor_lines_say_their_frame_and_fit_in_100_columns():
     capture = {"v": 1, "kind": "capture", "data": {"target_id": "hl2-1/d12", "image_index": 1234, "pose": pose, "planned": planned}}
     telemetry = {"v": 1, "kind": "telemetry", "data": {"flight_mode": "OFFBOARD", "armed": True, "position_ned_m": [-123.45] * 3,
                                                        "yaw_deg": -180, "battery_fraction": 1.0, "state": "APPROACH"}}  # fmt: skip
+    reason = "autopilot set up: RTL_RETURN_ALT 30 m above home; geofence hold on leaving the envelope + 2 m"
+    state = {"v": 1, "kind": "state", "data": {"state": "PREFLIGHT", "previous": "PREFLIGHT", "reason": reason}}
     placed = {"v": 1, "type": "mr_drone", "frame": "openxr", "state": "placed", "position": [-123.45, -12.34, 123.45],
               "pan_deg": -179.9, "tilt_deg": -89.9, "defect_id": 12}  # fmt: skip
     texts = [
@@ -186,11 +188,13 @@ def test_monitor_lines_say_their_frame_and_fit_in_100_columns():
         f.format(KeyInfo("drone", "d1", "capture"), capture, 0.0),
         f.format(KeyInfo("drone", "d1", "mission"), telemetry, 0.0),
         f.format(KeyInfo("headset", "hl2-1", "mr_drone"), placed, 0.0),
+        f.format(KeyInfo("drone", "d1", "mission"), state, 0.0),
     ]
     lines = [line for text in texts for line in text.split("\n")]
     assert all(len(line) <= LINE_WIDTH for line in lines), [(len(x), x) for x in lines if len(x) > LINE_WIDTH]
     assert "unity (-123.45, -12.34, 123.45)" in texts[0] and "openxr (-123.45" in texts[3]
     assert "at NED (-123.45, -123.45, -123.45)" in texts[1] and "planned NED (-123.40" in texts[1]
+    assert texts[4].split("\n")[1].startswith("[drone d1]   ") and "geofence hold" in texts[4]
     assert "NED (-123.45" in texts[2] and texts[1].startswith("[drone d1] CAPTURE hl2-1/d12 image 1234, 0.09 m from the plan")
 
 
