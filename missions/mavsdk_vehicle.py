@@ -364,9 +364,16 @@ class MavsdkVehicle:
             self._update(origin_ref=GeoReference(f["latitude"] * 1e-7, f["longitude"] * 1e-7, f["altitude"] * 1e-3))
 
     def _on_global_position(self, msg: MavlinkMessage, _user) -> None:
-        if self._from_autopilot(msg) and self._tm.home_alt_m is None:
-            f = json.loads(msg.fields_json)
-            self._update(home_alt_m=(f["alt"] - f["relative_alt"]) * 1e-3)
+        if not self._from_autopilot(msg):
+            return
+        f = json.loads(msg.fields_json)
+        fields = {}
+        if self._tm.home_alt_m is None:
+            fields["home_alt_m"] = (f["alt"] - f["relative_alt"]) * 1e-3
+        if f["lat"] or f["lon"]:  # 0, 0: no fix yet
+            fields["global_position"] = (f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3, f["relative_alt"] * 1e-3)
+        if fields:
+            self._update(**fields)
 
     def _on_boot_time(self, msg: MavlinkMessage, _user) -> None:
         if not self._from_autopilot(msg):

@@ -18,8 +18,10 @@ def test_demo_record_replay_and_report(tmp_path):
     from pipeline.wire import event_to_wire
 
     path = tmp_path / "demo.mcap"
-    result = run_demo(DemoOptions(speed=12.0, timeout_s=90.0, record=str(path)), lambda line: None)
+    lines: list[str] = []
+    result = run_demo(DemoOptions(speed=12.0, timeout_s=90.0, record=str(path), foxglove="127.0.0.1:0"), lines.append)
     assert not result.timed_out
+    assert any("Foxglove live view on ws://127.0.0.1:" in line for line in lines)  # --foxglove (client: test_foxglove.py)
     info = recording_info(path)
     assert info.complete and info.headsets and info.drones
     source = RecordedGaze.open(path)

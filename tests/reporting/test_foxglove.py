@@ -207,3 +207,25 @@ def test_live_server_serves_every_view(zenoh_pair):
     fix = got["foxglove.LocationFix"][0]
     assert (fix.latitude, fix.longitude, fix.altitude) == (47.4, 8.5, 491)
     assert any(m.message == "mission HOLDING -> TRANSIT" for m in got["foxglove.Log"])
+
+
+@pytest.mark.parametrize("adapter", ["pymavlink", "mavsdk"])
+def test_both_adapters_report_the_global_position(fake_px4_factory, adapter):
+    """GLOBAL_POSITION_INT reaches VehicleState.global_position (the LocationFix source) with
+    either adapter: on the ground it is the fake's home (flat-earth, 1e-7 deg resolution)."""
+    from missions.adapters import make_vehicle
+    from missions.vehicle import VehicleConfig
+    from sitl_fixtures.fake_px4.client import wait_for as wait
+
+    px4 = fake_px4_factory()
+    url = px4.pymavlink_url if adapter == "pymavlink" else px4.mavsdk_url
+    vehicle = make_vehicle(VehicleConfig(url=url, camera=px4.config.camera), adapter)
+    try:
+        assert vehicle.connect(timeout_s=5.0)
+        assert wait(lambda: vehicle.state().global_position is not None, timeout_s=5.0)
+        lat, lon, alt, rel = vehicle.state().global_position
+        cfg = px4.config
+        assert lat == pytest.approx(cfg.home_lat_deg, abs=2e-5) and lon == pytest.approx(cfg.home_lon_deg, abs=2e-5)
+        assert alt == pytest.approx(cfg.home_alt_m, abs=1.0) and abs(rel) < 1.0
+    finally:
+        vehicle.close()
