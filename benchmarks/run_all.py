@@ -18,6 +18,7 @@ HERE = Path(__file__).resolve().parent
 SCRIPTS: list[tuple[str, list[str]]] = [
     ("pipeline_throughput.py", ["--quick"]),
     ("codec_throughput.py", ["--seconds", "0.5"]),
+    ("recording_foxglove.py", ["--quick"]),
     ("idt_vs_pymovements.py", ["--quick"]),
     ("memory_rss.py", ["--quick"]),
     ("latency_loopback.py", ["--quick"]),

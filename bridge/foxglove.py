@@ -34,6 +34,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
+import msgspec
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -203,8 +204,8 @@ class FoxgloveScene:
         if info is None or info.kind == "status":
             return []
         try:
-            doc = json.loads(payload)
-        except (ValueError, UnicodeDecodeError):
+            doc = msgspec.json.decode(payload)
+        except (msgspec.DecodeError, RecursionError):
             return []
         with self._lock:
             try:

@@ -53,9 +53,11 @@ def wrap_gaze(payload: bytes) -> bytes:
     """A gaze payload as a JSON object that holds its exact bytes: a batch ``[...]`` becomes
     ``{"samples":[...]}``, one sample ``{...}`` becomes ``{"samples":[{...}],"single":true}``, and
     anything else (not JSON, not an array or object) ``{"malformed":"<base64>","samples":[]}``."""
+    import msgspec
+
     try:
-        doc = json.loads(payload)
-    except (ValueError, UnicodeDecodeError, RecursionError):
+        doc = msgspec.json.decode(payload)
+    except (msgspec.DecodeError, RecursionError):
         doc = None
     if isinstance(doc, list):
         return _BATCH_HEAD + payload + b"}"

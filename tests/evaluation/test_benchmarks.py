@@ -62,3 +62,9 @@ def test_loopback_benchmarks_quick(tmp_path, script, name):
 def test_run_all_quick(tmp_path):
     out, lines = _run("run_all.py", tmp_path, "--quick", timeout_s=900.0)
     assert "failed" not in out and len(lines) >= 6
+
+
+def test_recording_foxglove_quick(tmp_path):
+    out, lines = _run("recording_foxglove.py", tmp_path, "--quick")
+    figures = _check_record(lines, "recording_foxglove")
+    assert figures["both_batch4_payloads_per_cpu_s"] > 0 and "target >=" in out
