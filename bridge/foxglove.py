@@ -51,6 +51,7 @@ GAZE_RAY_EVERY_S = 0.1  # stream time between two drawn gaze rays of one headset
 GAZE_RAY_LENGTH_M = 5.0  # a ray with no hit is drawn this long
 FIXATION_LIFETIME_S = 30.0
 TRACK_MAX_POSES = 600
+STATIC_EVERY_S = 5.0  # the static frames and volumes are given again this often
 KEEPOUT_HEIGHT_M = 2.4  # drawn height of the keep-out cylinder: from 1.8 m below the eyes up
 _H_DOWN = np.array([0.0, 1.0, 0.0])
 
@@ -193,7 +194,7 @@ class FoxgloveScene:
         self._track: dict[str, list[Any]] = {}
         self._planned: dict[str, list[Any]] = {}
         self._actual: dict[str, list[Any]] = {}
-        self._static_sent = False
+        self._static_ns: int | None = None  # when the static part was last given out
         self._headsets: set[str] = set(settings.frames) | set(settings.drone_of)  # whose frame is published
 
     # -- entry point
@@ -209,17 +210,19 @@ class FoxgloveScene:
             return []
         with self._lock:
             try:
-                out = self._static(t_ns) if not self._static_sent else []
-                self._static_sent = True
+                due = self._static_ns is None or t_ns - self._static_ns >= STATIC_EVERY_S * 1e9
+                out = self._static(t_ns) if due else []
                 return out + self._convert(info, doc, t_ns)
             except Exception:  # noqa: BLE001 -- a view must never break the bridge or a recording
                 log.warning("foxglove conversion failed key=%s", key, exc_info=True)
                 return []
 
     def static(self, t_ns: int) -> list[tuple[str, Any]]:
-        """The frames and volumes that do not move: world/ned, each headset, envelopes."""
+        """The frames and volumes that do not move: world/ned, each headset, envelopes, keep-outs.
+
+        ``convert`` also gives them with its first messages and again every ``STATIC_EVERY_S``,
+        so a recording opened anywhere and a client connecting late both have them."""
         with self._lock:
-            self._static_sent = True
             return self._static(t_ns)
 
     def _convert(self, info: KeyInfo, doc: Any, t_ns: int) -> list[tuple[str, Any]]:
@@ -294,6 +297,7 @@ class FoxgloveScene:
     # -- static frames and volumes
 
     def _static(self, t_ns: int) -> list[tuple[str, Any]]:
+        self._static_ns = t_ns
         m = _fg()
         transforms = [m.FrameTransform(timestamp=timestamp(t_ns), parent_frame_id=WORLD_FRAME, child_frame_id=NED_FRAME,
                                        translation=vec3((0, 0, 0)), rotation=quaternion(WORLD_FROM_NED))]  # fmt: skip
@@ -523,11 +527,9 @@ class LiveFoxglove:
 
     Subscribes to ``<prefix>/**`` on a Zenoh session (the runtime's own), converts each sample
     with ``FoxgloveScene`` and logs it on SDK channels of its own context. The static frames and
-    volumes are sent again whenever a client subscribes to ``/tf`` or ``/scene``, and every
-    ``STATIC_EVERY_S``, so a client that connects later sees them.
+    volumes are sent again whenever a client subscribes to ``/tf`` or ``/scene`` (and every
+    ``STATIC_EVERY_S`` with the payloads), so a client that connects later sees them.
     """
-
-    STATIC_EVERY_S = 5.0
 
     def __init__(self, session: Any, settings: SceneSettings, host: str = "127.0.0.1", port: int = 8765):
         import time
@@ -542,7 +544,6 @@ class LiveFoxglove:
         self.host, self.port = host, self.server.port
         self._channels: dict[str, Any] = {}
         self._lock = threading.Lock()
-        self._static_at = -math.inf
         self._subscriber = session.declare_subscriber(Keys(settings.prefix).everything, self._on_sample)
         self._log(self.scene.static(time.time_ns()))
         log.info("foxglove live view on ws://%s:%d", self.host, self.port)
@@ -572,11 +573,7 @@ class LiveFoxglove:
     def _on_sample(self, sample: Any) -> None:
         try:
             now_ns = self._time.time_ns()
-            messages = self.scene.convert(str(sample.key_expr), sample.payload.to_bytes(), now_ns)
-            if now_ns * 1e-9 - self._static_at >= self.STATIC_EVERY_S:
-                self._static_at = now_ns * 1e-9
-                messages = self.scene.static(now_ns) + messages
-            self._log(messages, now_ns)
+            self._log(self.scene.convert(str(sample.key_expr), sample.payload.to_bytes(), now_ns), now_ns)
         except Exception:  # noqa: BLE001 -- a Zenoh callback must never raise
             log.exception("foxglove live view failed on key=%s", sample.key_expr)
 
