@@ -22,6 +22,7 @@ killed process loses at most that much; the readers below stop cleanly at a trun
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import logging
 import queue
@@ -429,15 +430,16 @@ def session_metadata(config: Any) -> dict[str, str]:
     default_drone = config.drone_for("")  # the drone of a headset the config does not list
     if default_drone is not None:
         meta["default_drone"] = default_drone
-    from dataclasses import asdict
-
     from missions.config import EnvelopeConfig
     from missions.registration import Registration
 
-    for drone in config.drones:  # for the Foxglove views: where each headset and the envelope are
-        registration = drone.registration or Registration()
-        meta[f"registration.{drone.id}"] = json.dumps({"yaw_deg": registration.yaw_deg, "translation_m": registration.translation_m})
-        meta[f"envelope.{drone.id}"] = json.dumps(asdict(drone.envelope or EnvelopeConfig()))
+    # The report and the Foxglove views draw the geofence, height band and inspector keep-out (the
+    # defaults when the config gives no [drones.envelope]: what the mission flies with), and the
+    # views place each headset by its drone's registration.
+    for d in config.drones:
+        registration = d.registration or Registration()
+        meta[f"registration.{d.id}"] = json.dumps({"yaw_deg": registration.yaw_deg, "translation_m": registration.translation_m})
+        meta[f"envelope.{d.id}"] = json.dumps(dataclasses.asdict(d.envelope or EnvelopeConfig()))
     return meta
 
 
