@@ -30,7 +30,11 @@ from .conftest import Collect, wait_for
 K = Keys()
 SEED_A, SEED_B = 0, 2  # inspections in which the pipeline finds each of the demo wall's defects
 SPEED = 8.0
-POS_TOL_M = MissionConfig().pos_tol_m  # the mission settles (window mean) within pos_tol_m before it shoots
+# The mission shoots when the window's mean position is within pos_tol_m; over the dwell_s window
+# the fake's reported position moves with its hover wander (speed std 2 pi / period x wander per
+# axis), so the instant of the photo is within pos_tol_m plus three of those over the window.
+_WANDER_SPEED_M_S = 2 * math.pi / FakePX4Config.hover_wander_period_s * FakePX4Config.hover_wander_m
+POS_TOL_M = MissionConfig().pos_tol_m + 3 * _WANDER_SPEED_M_S * MissionConfig().dwell_s
 YAW_TOL_DEG = 4.0
 
 
