@@ -33,7 +33,7 @@ SPEED = 8.0
 # The mission shoots when the window's mean position is within pos_tol_m; over the dwell_s window
 # the fake's reported position moves with its hover wander (speed std 2 pi / period x wander per
 # axis), so the instant of the photo is within pos_tol_m plus three of those over the window.
-_WANDER_SPEED_M_S = 2 * math.pi / FakePX4Config.hover_wander_period_s * FakePX4Config.hover_wander_m
+_WANDER_SPEED_M_S = 2 * math.pi / FakePX4Config().hover_wander_period_s * FakePX4Config().hover_wander_m
 POS_TOL_M = MissionConfig().pos_tol_m + 3 * _WANDER_SPEED_M_S * MissionConfig().dwell_s
 YAW_TOL_DEG = 4.0
 
