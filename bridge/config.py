@@ -114,19 +114,22 @@ class DroneSettings:
     target_system: int = 1
     target_component: int = 1
     connect_timeout_s: float = 30.0  # wait for the autopilot's heartbeat at start
-    journal: str | None = None  # SQLite file; None: [drones.mission] journal_path, else gaze-inspect-<id>.sqlite3
+    journal: str | None = None  # SQLite file; None: [drones.mission] journal_path, else one in the user's state directory
     registration: Any = None  # missions.registration.Registration (None: identity)
     mission: Any = None  # missions.MissionConfig (None: its defaults)
     envelope: Any = None  # missions.EnvelopeConfig (None: its defaults)
 
     def journal_file(self) -> str:
         """The journal file: ``journal``, else ``[drones.mission] journal_path`` when set, else
-        ``gaze-inspect-<id>.sqlite3``."""
+        one in the user's state directory (``bridge.paths``), never the working directory."""
+        from bridge.paths import default_journal
+        from missions.config import MissionConfig
+
         if self.journal:
             return self.journal
-        if self.mission is not None:
+        if self.mission is not None and self.mission.journal_path != MissionConfig().journal_path:
             return self.mission.journal_path
-        return f"gaze-inspect-{self.id}.sqlite3"
+        return default_journal(self.id)
 
     def vehicle_config(self) -> Any:
         """The ``missions.vehicle.VehicleConfig`` the adapter is built with."""
@@ -370,7 +373,7 @@ def _drone(r: _Reader, t: Any, i: int) -> DroneSettings:
         system_id=r.int_in_range(t, name, "system_id", d.system_id, 1, 255),
         component_id=r.int_in_range(t, name, "component_id", d.component_id, 1, 255),
         target_system=r.int_in_range(t, name, "target_system", d.target_system, 1, 255),
-        target_component=r.int_in_range(t, name, "target_component", d.target_component, 0, 255),
+        target_component=r.int_in_range(t, name, "target_component", d.target_component, 1, 255),
         connect_timeout_s=r.in_range(t, name, "connect_timeout_s", d.connect_timeout_s, MAX_TIMEOUT_S),
         journal=r.path(journal),
         registration=registration,

@@ -57,6 +57,7 @@ class DemoOptions:
     out_dir: str | None = None  # session JSONL and mission journal go here (else a temp dir)
     camera: str = "trigger"
     record: str | None = None  # MCAP file recording everything on the network (bridge.recording)
+    foxglove: str | None = None  # [HOST:]PORT of a live Foxglove WebSocket view (bridge.foxglove)
 
 
 @dataclass
@@ -244,6 +245,7 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
     """Run the demo, writing the live log to ``sink``; the result for the summary and exit status."""
     from bridge.keys import Keys
     from bridge.monitor import LineFormatter, Monitor
+    from bridge.paths import announce_endpoint
     from bridge.runtime import BridgeRuntime
     from bridge.transport import Transport, loopback_settings
     from sitl_fixtures.fake_px4 import FakePX4, FakePX4Config
@@ -265,7 +267,7 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
         sink(f"{time.monotonic() - started:7.1f} s  {line}")
 
     px4 = FakePX4(FakePX4Config(listen="udp://127.0.0.1:0", camera=options.camera)).start()
-    runtime = monitor_transport = headset_transport = sim = recorder = None
+    runtime = monitor_transport = headset_transport = sim = recorder = live = announced = None
     collector = Collector()
     try:
         port = free_tcp_port()
@@ -274,10 +276,16 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
             f"{options.camera} camera)")
         say(f"watch it: gaze-inspect monitor --connect tcp/127.0.0.1:{port}")
         runtime = BridgeRuntime(config)
+        announced = announce_endpoint(f"tcp/127.0.0.1:{port}")  # a plain `gaze-inspect monitor` finds it
         if options.record:
             from bridge.recording import record_runtime
 
             recorder = record_runtime(runtime, options.record)
+        if options.foxglove:
+            from bridge.foxglove import serve_runtime
+
+            live = serve_runtime(runtime, options.foxglove)
+            say(f"Foxglove live view on {live.url} (Foxglove: Open connection > Foxglove WebSocket)")
         runtime.start()
         monitor_transport = Transport.open(loopback_settings(connect_ports=[port]))
         formatter = LineFormatter(attention_every_s=math.inf, telemetry_every_s=10.0)
@@ -321,6 +329,10 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
             runtime.stop()
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
+        if announced is not None:
+            announced.unlink(missing_ok=True)
         px4.stop()
         if tmp is not None:
             tmp.cleanup()

@@ -324,6 +324,11 @@ class DroneLink:
     journal: Any
 
 
+def journal_path(settings: DroneSettings) -> str:
+    """The drone's journal file (``DroneSettings.journal_file``)."""
+    return settings.journal_file()
+
+
 def build_drone(settings: DroneSettings, on_event: Callable[[Any], None]) -> DroneLink:
     """Vehicle adapter + journal + mission for one ``[[drones]]`` entry (not started)."""
     from missions.adapters import make_vehicle
