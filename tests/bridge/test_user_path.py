@@ -238,7 +238,8 @@ def test_plain_monitor_finds_the_bridge_and_says_when_it_goes(tmp_path, monkeypa
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "XDG_STATE_HOME": str(tmp_path / "state")}
     port = free_port()
     config = tmp_path / "bridge.toml"
-    config.write_text(f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n[runtime]\nmax_samples_per_s = 100000\nburst_samples = 100000\n')
+    config.write_text(f'[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n[runtime]\nmax_samples_per_s = 100000\nburst_samples = 100000\n'
+                      '[[headsets]]\nid = "hl2-9"\n')  # the bridge runs listed headsets only
     record = tmp_path / "run.mcap"
     bridge = subprocess.Popen([*CLI, "run", "--config", str(config), "--record", str(record), "--foxglove", "127.0.0.1:0"],
                               stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip

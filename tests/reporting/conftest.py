@@ -33,7 +33,7 @@ def recorded_session(tmp_path_factory) -> dict[str, Any]:
 
     Returns the MCAP path, the samples published and the runtime's status at the end.
     """
-    from bridge.config import BridgeConfig, RuntimeSettings
+    from bridge.config import BridgeConfig, HeadsetSettings, RuntimeSettings
     from bridge.recording import SessionRecorder, session_metadata
     from bridge.runtime import BridgeRuntime
     from bridge.transport import Transport
@@ -46,6 +46,7 @@ def recorded_session(tmp_path_factory) -> dict[str, Any]:
         prefix=prefix,
         confirmation="auto",
         runtime=RuntimeSettings(max_samples_per_s=1e6, burst_samples=1_000_000, queue_payloads=4096),
+        headsets=(HeadsetSettings(HEADSET),),  # the bridge runs listed headsets only
     )
     runtime = BridgeRuntime(config, Transport.open(config.zenoh))
     runtime.start()
