@@ -17,9 +17,10 @@ ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 
 def test_demo_runs_and_every_defect_is_photographed(tmp_path):
+    """The README's first command, at its own speed and seed (only --out added)."""
     done = subprocess.run(
-        [*CLI, "demo", "--speed", "10", "--timeout-s", "80", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=120, env=ENV,
+        [*CLI, "demo", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=240, env=ENV,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     out = done.stdout
