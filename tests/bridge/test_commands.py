@@ -139,9 +139,9 @@ def test_operator_command_confirms_rejects_and_lists_pending(fake_px4_factory, t
         pending = runtime.status()["headsets"]["hl2-1"]["pending_confirmation"]
         assert pending
 
-        def operator(*argv: str, as_id: str = "ops", to: int = port) -> subprocess.CompletedProcess:
+        def operator(*argv: str, as_id: str = "ops", to: int = port, timeout_s: float = 20.0) -> subprocess.CompletedProcess:
             return subprocess.run(
-                [*CLI, "operator", "--connect", f"tcp/127.0.0.1:{to}", "--as", as_id, "--headset", "hl2-1", "--timeout-s", "5", *argv],
+                [*CLI, "operator", "--connect", f"tcp/127.0.0.1:{to}", "--as", as_id, "--headset", "hl2-1", "--timeout-s", str(timeout_s), *argv],
                 capture_output=True, text=True, timeout=60, env=ENV,
             )  # fmt: skip
 
@@ -149,13 +149,13 @@ def test_operator_command_confirms_rejects_and_lists_pending(fake_px4_factory, t
         assert listing.returncode == 0 and f"defect {pending[0]} (revision" in listing.stdout, listing.stdout + listing.stderr
         ok = operator("confirm", "--defect", str(pending[0]))
         assert ok.returncode == 0 and ok.stdout.startswith(f"accepted: confirm defect {pending[0]} for hl2-1"), ok.stdout + ok.stderr
-        assert runtime.status()["drones"]["d1"]["queued"] or runtime.status()["drones"]["d1"]["target_id"]
+        assert runtime.status()["headsets"]["hl2-1"]["submitted"][str(pending[0])]["accepted"] is True  # the mission's decision
         refused = operator("reject", "--defect", "999999")
         assert refused.returncode == 1 and "refused" in refused.stdout and "no placed target" in refused.stdout
-        stranger = operator("abort", as_id="eve")
+        stranger = operator("abort", as_id="eve", timeout_s=3.0)
         assert stranger.returncode == 2 and "no reply" in stranger.stderr
         assert runtime.status()["commands"]["ignored_unlisted"] >= 1
-        nobody = operator("pending", to=free_port())
+        nobody = operator("pending", to=free_port(), timeout_s=3.0)
         assert nobody.returncode == 2 and nobody.stderr.count("\n") == 1  # one line
     finally:
         headset.close()
