@@ -58,9 +58,14 @@ def test_the_inspectors_eyes_reach_the_mission_live(tmp_path, loopback, demo_sam
         wait_for(lambda: runtime.transport.session.info.peers_zid())
         time.sleep(0.3)
         samples = demo_samples[:1200]  # 20 s of stream
+        import zenoh
+
+        # congestion control BLOCK: Zenoh's default (DROP) may shed puts on a loaded machine
+        publisher = headset.session.declare_publisher(K.headset("hl2-1", "gaze"), congestion_control=zenoh.CongestionControl.BLOCK)
         for i in range(0, len(samples), 8):
-            headset.put(K.headset("hl2-1", "gaze"), encode_gaze(samples[i : i + 8]))
+            publisher.put(encode_gaze(samples[i : i + 8]))
             time.sleep(0.001)
+        publisher.undeclare()
         wait_for(lambda: runtime.status()["headsets"]["hl2-1"]["pipeline"].get("samples") == len(samples), timeout_s=20)
         time.sleep(0.3)
     finally:
