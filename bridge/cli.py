@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "bridge.commands.replay",
     "bridge.commands.monitor",
     "bridge.commands.headset_sim",
+    "bridge.commands.hl2_relay",
     "bridge.commands.fake_autopilot",
     "bridge.commands.register",
     "bridge.commands.report",

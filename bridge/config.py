@@ -67,11 +67,16 @@ class RuntimeSettings:
     max_time_jump_s: float = 10.0  # bridge.guards.SampleClockGuard: a sample this far ahead (beyond the wall clock) is dropped
 
 
+HEADSET_SOURCES = ("zenoh", "hl2ss")
+
+
 @dataclass(frozen=True, slots=True)
 class HeadsetSettings:
     id: str
     frame: WireFrameName = "unity"
     drone: str | None = None  # None: RuntimeSettings.default_drone
+    source: Literal["zenoh", "hl2ss"] = "zenoh"  # "hl2ss": `run` relays it from a HoloLens (bridge.hl2ss)
+    host: str | None = None  # the HoloLens's address, for source = "hl2ss"
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,11 +232,17 @@ def _pipeline(r: _Reader, t: Any) -> Any:
 
 def _headset(r: _Reader, t: Any, i: int) -> HeadsetSettings:
     name = f"[[headsets]] #{i + 1}"
-    t = r.table(t, name, {"id", "frame", "drone"})
+    t = r.table(t, name, {"id", "frame", "drone", "source", "host"})
     hid = r.required(t, name, "id", str)
     r.check(validate_id, hid, name, "id")
     drone = r.get(t, name, "drone", str, None)
-    return HeadsetSettings(id=hid, frame=r.choice(t, name, "frame", WIRE_FRAMES, "unity"), drone=drone)
+    source = r.choice(t, name, "source", HEADSET_SOURCES, "zenoh")
+    host = r.get(t, name, "host", str, None)
+    if source == "hl2ss" and not host:
+        raise ConfigError(f"{r.source}: {name} (id {hid!r}): source = \"hl2ss\" needs host = the HoloLens's address")
+    # hl2ss's world frame is right-handed, y up, z backward: "openxr" unless the entry says otherwise
+    frame = r.choice(t, name, "frame", WIRE_FRAMES, "openxr" if source == "hl2ss" else "unity")
+    return HeadsetSettings(id=hid, frame=frame, drone=drone, source=source, host=host)
 
 
 _DRONE_KEYS = {

@@ -56,6 +56,7 @@ class DemoOptions:
     out_dir: str | None = None  # session JSONL and mission journal go here (else a temp dir)
     camera: str = "trigger"
     record: str | None = None  # MCAP file recording everything on the network (bridge.recording)
+    headset: str = "sim"  # "hl2ss": a fake HoloLens running hl2ss, through the relay (bridge.hl2ss.demo)
 
 
 @dataclass
@@ -231,6 +232,10 @@ def demo_config(zenoh_port: int, autopilot_url: str, adapter: str, journal: str,
 
 def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
     """Run the demo, writing the live log to ``sink``; the result for the summary and exit status."""
+    if options.headset == "hl2ss":
+        from bridge.hl2ss.demo import run_hl2ss_demo
+
+        return run_hl2ss_demo(options, sink)
     from bridge.keys import Keys
     from bridge.monitor import LineFormatter, Monitor
     from bridge.runtime import BridgeRuntime

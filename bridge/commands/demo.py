@@ -26,6 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout-s", type=float, default=180.0, metavar="S", help="give up after this long (default: 180)")
     p.add_argument("--out", metavar="DIR", help="write the session (session.jsonl) and the mission journal (journal.sqlite3) here")
     p.add_argument("--verbose", action="store_true", help="also show the components' own log lines")
+    p.add_argument("--headset", choices=["sim", "hl2ss"], default="sim", help="sim: the simulated headset on Zenoh; hl2ss: a fake HoloLens running hl2ss, through hl2-relay, confirming by voice (default: sim)")
     p.add_argument("--record", metavar="FILE.mcap", help="record the session (gaze, events, mission, telemetry, captures) to an MCAP file for replay/report")
     p.set_defaults(run=run)
 
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     configure_logging("text", "info" if args.verbose else "warning")
     options = DemoOptions(
         adapter=args.adapter, seed=args.seed, speed=1.0 if args.realtime else args.speed,
-        timeout_s=args.timeout_s, out_dir=args.out, camera=args.camera, record=args.record,
+        timeout_s=args.timeout_s, out_dir=args.out, camera=args.camera, record=args.record, headset=args.headset,
     )  # fmt: skip
 
     def sink(line: str) -> None:

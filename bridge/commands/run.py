@@ -90,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
 
             recorder = record_runtime(runtime, args.record)
         runtime.start()
+        from bridge.hl2ss.relay import start_configured_relays  # headsets with source = "hl2ss"
+
+        relays = start_configured_relays(config, runtime.transport)
     except TransportError as e:
         log.error("zenoh error: %s", e)
         return 1
@@ -100,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
         while not stop.wait(1.0):
             pass
     finally:
+        for relay in relays:
+            relay.stop()
         runtime.stop()
         if recorder is not None:
             recorder.close()

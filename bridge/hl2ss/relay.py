@@ -467,3 +467,19 @@ class Hl2Relay:
         if failures:
             log.debug("hl2ss umq: %d of %d commands failed", failures, len(buf))
         return results
+
+
+def relay_settings(config: Any, headset_id: str, host: str, **overrides: Any) -> RelaySettings:
+    """Relay settings for ``headset_id`` of a BridgeConfig: its wire frame, drone and key prefix."""
+    h = config.headset(headset_id)
+    listed = any(x.id == headset_id for x in config.headsets)
+    base = dict(host=host, headset_id=headset_id, frame=h.frame if listed else "openxr", prefix=config.prefix,
+                drone_id=config.drone_for(headset_id))  # fmt: skip
+    base.update({k: v for k, v in overrides.items() if v is not None})
+    return RelaySettings(**base)
+
+
+def start_configured_relays(config: Any, transport: Any) -> list[Hl2Relay]:
+    """A started relay for each ``[[headsets]]`` entry with ``source = "hl2ss"`` (for ``run``),
+    sharing the bridge's Zenoh session."""
+    return [Hl2Relay(relay_settings(config, h.id, h.host), transport).start() for h in config.headsets if h.source == "hl2ss"]

@@ -1,0 +1,104 @@
+"""``gaze-inspect demo --headset hl2ss``: the demo with a (fake) HoloLens running hl2ss.
+
+The same loopback system as ``bridge.demo`` (fake PX4, bridge, monitor), but the headset is the
+fake hl2ss app (``sitl_fixtures.fake_hl2ss``) reached through the real relay over TCP: the
+simulated inspector's gaze arrives as extended-eye-tracker packets, the relay casts it on the
+fake's spatial-mapping mesh and publishes it; the inspector watches the MR drone hologram the
+relay draws; confirmation is the operator's (``confirmation = "operator"``) and is given by voice:
+the fake's wearer says "confirm" when the drone hologram turns placed, the relay sends it as a
+command, and the reply is shown and spoken.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, Callable
+
+
+def run_hl2ss_demo(options: Any, sink: Callable[[str], None]) -> Any:
+    """Run the hl2ss demo variant of ``bridge.demo.run_demo`` (same options, same result)."""
+    from bridge import demo as d
+    from bridge.config import HeadsetSettings
+    from bridge.hl2ss.relay import Hl2Relay, relay_settings
+    from bridge.keys import Keys
+    from bridge.monitor import LineFormatter, Monitor
+    from bridge.runtime import BridgeRuntime
+    from bridge.transport import Transport, loopback_settings
+    from sitl_fixtures.fake_hl2ss import FakeHl2ss, FakeHl2ssConfig
+    from sitl_fixtures.fake_px4 import FakePX4, FakePX4Config
+
+    started = time.monotonic()
+    tmp = None
+    if options.out_dir:
+        out = Path(options.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="gaze-inspect-demo-")
+        out = Path(tmp.name)
+    journal = out / "journal.sqlite3"
+    journal.unlink(missing_ok=True)
+
+    def say(line: str) -> None:
+        sink(f"{time.monotonic() - started:7.1f} s  {line}")
+
+    px4 = FakePX4(FakePX4Config(listen="udp://127.0.0.1:0", camera=options.camera)).start()
+    headset = FakeHl2ss(FakeHl2ssConfig(seed=options.seed, speed=options.speed)).start()
+    runtime = relay = monitor_transport = relay_transport = recorder = None
+    collector = d.Collector()
+    try:
+        port = d.free_tcp_port()
+        config = d.demo_config(port, px4.mavsdk_url, options.adapter, str(journal), options.speed)
+        # The operator confirms (by voice); the headset publishes in hl2ss's own frame.
+        config = replace(config, confirmation="operator", headsets=(HeadsetSettings(d.DEMO_HEADSET, frame="openxr", source="hl2ss", host="127.0.0.1"),))
+        say(f"fake PX4 on udp://127.0.0.1:{px4.port}; bridge Zenoh peer on tcp/127.0.0.1:{port} ({options.adapter} adapter)")
+        say(f"fake hl2ss headset on 127.0.0.1 ports {headset.ports}: {len(headset.surfaces)} spatial-mapping surfaces, {headset.triangle_count} triangles")
+        runtime = BridgeRuntime(config)
+        if options.record:
+            from bridge.recording import record_runtime
+
+            recorder = record_runtime(runtime, options.record)
+        runtime.start()
+        monitor_transport = Transport.open(loopback_settings(connect_ports=[port]))
+        formatter = LineFormatter(attention_every_s=math.inf, telemetry_every_s=10.0)
+        Monitor(Keys(config.prefix), say, formatter=formatter, on_payload=collector.on_payload).attach(monitor_transport)
+        relay_transport = Transport.open(loopback_settings(connect_ports=[port]))
+        relay = Hl2Relay(relay_settings(config, d.DEMO_HEADSET, "127.0.0.1", ports=headset.ports, mesh_refresh_s=1.0), relay_transport)
+        time.sleep(0.3)  # let the sessions' declarations reach each other
+        relay.start()
+        say(f"hl2-relay for {d.DEMO_HEADSET}: gaze ray cast on the headset's mesh, MR drone as a hologram, voice commands; "
+            f"simulated inspector (seed {options.seed}) at {options.speed:g}x real time, confirming by voice")  # fmt: skip
+        sim = SimpleNamespace(done=headset.done, inspector=SimpleNamespace(scene=headset.scene), config=SimpleNamespace(frame="openxr"))
+        timed_out = not d._wait_for_end(sim, collector, runtime, options.timeout_s)
+        defects, captures, _ = collector.snapshot()
+        rows, extra = d.match_rows(headset.scene, "openxr", defects, captures)
+        result = d.DemoResult(rows, time.monotonic() - started, timed_out, extra)
+        heard = ", ".join(headset.heard) or "nothing"
+        result.messages.append(
+            f"voice: the wearer said {heard}; relay sent {relay.stats.commands_sent} commands, got {relay.stats.replies} replies; "
+            f"headset spoke {len(headset.speech)} times; gaze {relay.stats.samples} samples ({relay.stats.valid} valid)"
+        )
+        if timed_out:
+            missing = ", ".join(r.name for r in rows if not r.photographed)
+            result.messages.append(f"timed out after {options.timeout_s:.0f} s: not photographed: {missing or '-'} (mission state {collector.mission_state})")
+        elif not result.success:
+            result.messages.append(f"the inspection ended without a photo of: {', '.join(r.name for r in rows if not r.photographed)}")
+        return result
+    finally:
+        if relay is not None:
+            relay.stop()
+        for t in (relay_transport, monitor_transport):
+            if t is not None:
+                t.close()
+        if runtime is not None:
+            runtime.stop()
+        if recorder is not None:
+            recorder.close()
+        headset.stop()
+        px4.stop()
+        if tmp is not None:
+            tmp.cleanup()
