@@ -155,7 +155,7 @@ class HeadsetView:
         if state == "placed":
             lines.append("say 'confirm' or 'reject'")
         elif state == "blocked":
-            lines.append(_short(self.blocked.get(did, "blocked by the keep-out")))
+            lines.append("blocked by the inspector keep-out: " + _short(self.blocked.get(did, ""), 80))
         lines.append(f"mission: {self.mission_state}")
         if self.last_reply:
             lines.append(self.last_reply)

@@ -1,0 +1,126 @@
+"""What the headset shows and says for each payload kind (pure), and what voice commands send."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from bridge.hl2ss import protocol as p
+from bridge.hl2ss.holograms import (
+    STATE_COLOURS, HeadsetView, HologramKeys, create_holograms, keys_from_results, state_from_colour, voice_command,
+)  # fmt: skip
+
+KEYS = HologramKeys(drone=11, text=12, hull=[20, 21, 22, 23, 24])
+
+
+def commands(buf):
+    return list(p.iter_umq_commands(buf.to_bytes()))
+
+
+def _mr(state, defect_id=3, frame="openxr", position=(0.5, 1.0, -1.2), view=(0.0, 0.0, -1.0)):
+    return {"v": 1, "type": "mr_drone", "frame": frame, "state": state, "position": position, "view_direction": view, "defect_id": defect_id}
+
+
+def test_hidden_drone_is_deactivated_and_text_says_so():
+    v = HeadsetView("hl2-1")
+    cmds = commands(v.render(KEYS))
+    assert (p.RUS_SET_ACTIVE, struct.pack("<II", 11, 0)) in cmds
+    text = [d for c, d in cmds if c == p.RUS_SET_TEXT][0]
+    assert text[24:].decode().startswith("MR drone: hidden")
+
+
+@pytest.mark.parametrize("state", ["following", "collecting", "placed"])
+def test_drone_drawn_at_its_pose_in_unity_coordinates(state):
+    v = HeadsetView("hl2-1")
+    v.on_mr_drone(_mr(state))
+    cmds = commands(v.render(KEYS))
+    transform = [struct.unpack("<I10f", d) for c, d in cmds if c == p.RUS_SET_WORLD_TRANSFORM and struct.unpack_from("<I", d)[0] == 11][0]
+    assert transform[1:4] == pytest.approx((0.5, 1.0, 1.2))  # openxr (x, y, z) -> Unity (x, y, -z)
+    assert transform[4:8] == pytest.approx((0.0, 0.0, 0.0, 1.0))  # openxr view -z (ahead) = Unity +z: no turn
+    colour = [struct.unpack("<I4f", d)[1:] for c, d in cmds if c == p.RUS_SET_COLOR and struct.unpack_from("<I", d)[0] == 11][0]
+    assert state_from_colour(colour) == state
+    assert (p.RUS_SET_ACTIVE, struct.pack("<II", 11, 1)) in cmds
+
+
+def test_placed_speaks_and_hints_then_confirm_reply_is_shown():
+    v = HeadsetView("hl2-1")
+    v.on_mr_drone(_mr("collecting"))
+    v.render(KEYS)
+    v.on_mr_drone(_mr("placed"))
+    cmds = commands(v.render(KEYS))
+    assert [d.decode() for c, d in cmds if c == p.RUS_SAY] == ["defect 3 placed: say confirm"]
+    assert "say 'confirm' or 'reject'" in v.status_text()
+    v.on_reply({"v": 1, "id": "x", "command": "confirm", "defect_id": 3, "status": "accepted", "reason": "queued"})
+    cmds = commands(v.render(KEYS))
+    assert [d.decode() for c, d in cmds if c == p.RUS_SAY] == ["confirm accepted"]
+    assert "confirm: accepted (queued)" in v.status_text()
+    assert commands(v.render(KEYS)).count((p.RUS_SAY, b"confirm accepted")) == 0  # spoken once
+
+
+def test_keepout_blocks_the_drone_in_red():
+    v = HeadsetView("hl2-1")
+    v.on_mr_drone(_mr("placed", defect_id=4))
+    v.render(KEYS)
+    reason = "camera target 1.20 m from the inspector is inside the 2.00 m keep-out"
+    v.on_mission({"v": 1, "kind": "target", "data": {"target_id": "hl2-1/d4", "decision": "rejected", "reason": reason}})
+    assert v.display_state == "blocked"
+    cmds = commands(v.render(KEYS))
+    colour = [struct.unpack("<I4f", d)[1:] for c, d in cmds if c == p.RUS_SET_COLOR and struct.unpack_from("<I", d)[0] == 11][0]
+    assert colour == pytest.approx(STATE_COLOURS["blocked"])
+    assert (p.RUS_SAY, b"target blocked by the keep-out") in cmds
+    assert "keep-out" in v.status_text()
+
+
+def test_other_headsets_targets_do_not_block_ours():
+    v = HeadsetView("hl2-1")
+    v.on_mr_drone(_mr("placed", defect_id=4))
+    v.on_mission({"v": 1, "kind": "target", "data": {"target_id": "hl2-10/d4", "decision": "rejected", "reason": "inside the 2 m keep-out"}})
+    assert v.display_state == "placed"
+
+
+def test_refused_confirm_for_keepout_blocks_too():
+    v = HeadsetView("hl2-1")
+    v.on_mr_drone(_mr("placed", defect_id=2))
+    v.on_reply({"command": "confirm", "defect_id": 2, "status": "refused", "reason": "vehicle target 1.0 m from the inspector is inside the 2.00 m keep-out"})
+    assert v.display_state == "blocked"
+
+
+def test_mission_state_and_photo_done():
+    v = HeadsetView("hl2-1")
+    v.on_mission({"v": 1, "kind": "state", "data": {"state": "TRANSIT"}})
+    v.on_mission({"v": 1, "kind": "target", "data": {"target_id": "hl2-1/d0", "decision": "done"}})
+    assert "mission: TRANSIT" in v.status_text()
+    assert (p.RUS_SAY, b"defect 0 photographed") in commands(v.render(KEYS))
+
+
+def test_hull_edges_drawn_then_hidden():
+    v = HeadsetView("hl2-1")
+    v.on_defect({"defect_id": 3, "frame": "openxr", "hull": [[0, 0, -1.5], [1, 0, -1.5], [1, 0.5, -1.5]]})
+    v.on_mr_drone(_mr("placed"))
+    cmds = commands(v.render(KEYS))
+    edges = [struct.unpack("<I10f", d) for c, d in cmds if c == p.RUS_SET_WORLD_TRANSFORM and struct.unpack_from("<I", d)[0] in KEYS.hull]
+    assert len(edges) == 3
+    lengths = sorted(e[10] for e in edges)
+    assert lengths == pytest.approx(sorted([1.0, 0.5, (1 + 0.25) ** 0.5]))
+    assert edges[0][1:4] == pytest.approx((0.5, 0.0, 1.5))  # first edge's midpoint, Unity
+    v.on_mr_drone(_mr("hidden", defect_id=None, position=None, view=None))
+    cmds = commands(v.render(KEYS))
+    assert sum(1 for c, d in cmds if c == p.RUS_SET_ACTIVE and d == struct.pack("<II", KEYS.hull[0], 0)) == 1
+
+
+def test_create_holograms_and_keys():
+    buf, creates = create_holograms(hull_edges=3)
+    cmds = commands(buf)
+    assert cmds[0][0] == p.RUS_REMOVE_ALL and [cmds[i][0] for i in creates] == [0, 6, 0, 0, 0]
+    keys = keys_from_results([1, 100, 101, 102, 103, 104], creates)
+    assert (keys.drone, keys.text, keys.hull) == (100, 101, [102, 103, 104])
+
+
+def test_voice_commands():
+    v = HeadsetView("hl2-1")
+    assert voice_command(v, "confirm", "c1") == (None, "nothing to confirm")
+    assert voice_command(v, "pause", "c2") == ({"v": 1, "id": "c2", "command": "pause"}, None)
+    v.on_mr_drone(_mr("placed", defect_id=7))
+    assert voice_command(v, "reject", "c3") == ({"v": 1, "id": "c3", "command": "reject", "defect_id": 7}, None)
+    assert voice_command(v, "banana", "c4")[0] is None
