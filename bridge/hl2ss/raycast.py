@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-LEAF_TRIANGLES = 32
+LEAF_TRIANGLES = 64
 MIN_TRIANGLE_AREA_M2 = 1e-10
 _EPS_DET = 1e-12
 _BIG = 1e300
@@ -109,6 +109,21 @@ def build_surface(surface_id: bytes, update_time: int, vertices, triangles, vert
     return SurfaceMesh(surface_id, update_time, a, e1, e2, n, leaf_lo, leaf_hi, leaf_start, dropped)
 
 
+def _slab(lo: np.ndarray, hi: np.ndarray, o: np.ndarray, inv: np.ndarray, max_distance_m: float) -> np.ndarray:
+    """Which of the axis-major boxes ``lo``/``hi`` (3, K) the ray ``o + t d`` (``inv = 1/d``) meets
+    for some ``0 <= t <= max_distance_m``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        t1 = (lo[0] - o[0]) * inv[0]
+        t2 = (hi[0] - o[0]) * inv[0]
+        near, far = np.minimum(t1, t2), np.maximum(t1, t2)
+        for k in (1, 2):
+            t1 = (lo[k] - o[k]) * inv[k]
+            t2 = (hi[k] - o[k]) * inv[k]
+            np.maximum(near, np.minimum(t1, t2), out=near)
+            np.minimum(far, np.maximum(t1, t2), out=far)
+    return (far >= np.maximum(near, 0.0)) & (near <= max_distance_m)
+
+
 @dataclass(frozen=True, slots=True)
 class RayHit:
     distance_m: float
@@ -128,20 +143,23 @@ class SurfaceSet:
     def __init__(self, surfaces: dict[bytes, SurfaceMesh] | None = None):
         self.surfaces: dict[bytes, SurfaceMesh] = dict(surfaces or {})
         parts = [s for s in self.surfaces.values() if s.triangle_count]
+        self._surface_count = len(parts)
         if parts:
             self._v0 = np.concatenate([s.v0 for s in parts])
             self._e1 = np.concatenate([s.e1 for s in parts])
             self._e2 = np.concatenate([s.e2 for s in parts])
             self._n = np.concatenate([s.normal for s in parts])
-            self._lo = np.concatenate([s.leaf_lo for s in parts])
-            self._hi = np.concatenate([s.leaf_hi for s in parts])
+            # boxes stored axis-major (3, L) so each slab step runs on contiguous arrays
+            self._lo = np.ascontiguousarray(np.concatenate([s.leaf_lo for s in parts]).T)
+            self._hi = np.ascontiguousarray(np.concatenate([s.leaf_hi for s in parts]).T)
+            self._s_lo = np.ascontiguousarray(np.stack([s.leaf_lo.min(axis=0) for s in parts]).T)
+            self._s_hi = np.ascontiguousarray(np.stack([s.leaf_hi.max(axis=0) for s in parts]).T)
+            self._leaf_offset = np.cumsum([0] + [len(s.leaf_lo) for s in parts])
             offsets = np.cumsum([0] + [s.triangle_count for s in parts])
             self._leaf_a = np.concatenate([s.leaf_start[:-1] + o for s, o in zip(parts, offsets)])
             self._leaf_b = np.concatenate([s.leaf_start[1:] + o for s, o in zip(parts, offsets)])
             self._tri_surface = np.repeat(np.arange(len(parts)), [s.triangle_count for s in parts])
             self._ids = [s.surface_id for s in parts]
-        else:
-            self._lo = np.zeros((0, 3))
         self.triangle_count = sum(s.triangle_count for s in parts)
 
     def with_surfaces(self, updated: dict[bytes, SurfaceMesh], removed: set[bytes] = frozenset()) -> SurfaceSet:  # type: ignore[assignment]
@@ -151,7 +169,7 @@ class SurfaceSet:
 
     def cast(self, origin, direction, max_distance_m: float = 20.0) -> RayHit | None:
         """The nearest triangle the ray meets within ``max_distance_m``, or None."""
-        if not len(self._lo):
+        if not self._surface_count:
             return None
         o = np.asarray(origin, dtype=np.float64)
         d = np.asarray(direction, dtype=np.float64)
@@ -161,11 +179,14 @@ class SurfaceSet:
         d = d / length
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
             inv = np.where(np.abs(d) > 1e-300, 1.0 / np.where(d == 0, 1.0, d), _BIG)
-            t1 = (self._lo - o) * inv
-            t2 = (self._hi - o) * inv
-        t_near = np.minimum(t1, t2).max(axis=1)
-        t_far = np.maximum(t1, t2).min(axis=1)
-        leaves = np.flatnonzero((t_far >= np.maximum(t_near, 0.0)) & (t_near <= max_distance_m))
+        surfaces = np.flatnonzero(_slab(self._s_lo, self._s_hi, o, inv, max_distance_m))
+        if not len(surfaces):
+            return None
+        if len(surfaces) == self._surface_count:
+            leaf_ids = np.arange(self._lo.shape[1])
+        else:
+            leaf_ids = np.concatenate([np.arange(self._leaf_offset[i], self._leaf_offset[i + 1]) for i in surfaces])
+        leaves = leaf_ids[_slab(self._lo[:, leaf_ids], self._hi[:, leaf_ids], o, inv, max_distance_m)]
         if not len(leaves):
             return None
         a, b = self._leaf_a[leaves], self._leaf_b[leaves]

@@ -25,6 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--endless", action="store_true", help="search the whole region (do not stop once the defects are found)")
     ap.add_argument("--touch-every-s", type=float, default=0.0, help="re-mesh --touch-count surfaces this often (mesh updates)")
     ap.add_argument("--touch-count", type=int, default=4)
+    ap.add_argument("--fps", type=int, default=90, choices=[30, 60, 90], help="plan the inspector's stream at this rate up front (default 90)")
     ap.add_argument("--port", action="append", default=[], metavar="NAME=PORT", help="eet/sm/vi/umq port (default: free ports)")
     args = ap.parse_args(argv)
     ports = {"eet": 0, "sm": 0, "vi": 0, "umq": 0}
@@ -33,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
         ports[name] = int(value)
     config = FakeHl2ssConfig(host=args.host, ports=ports, speed=args.speed, seed=args.seed, triangles=args.triangles,
                              feedback=not args.open_loop, stop_when_found=not args.endless)  # fmt: skip
-    server = FakeHl2ss(config).start()
+    server = FakeHl2ss(config).prepare(args.fps).start()
     print(json.dumps({"ports": server.ports, "triangles": server.triangle_count, "surfaces": len(server.surfaces)}), flush=True)
     stop = threading.Event()
     try:

@@ -229,6 +229,14 @@ class FakeHl2ss:
     def inspector(self):
         return self._inspector
 
+    def prepare(self, fps: int) -> FakeHl2ss:
+        """Plan the inspector's session now (an open-loop plan of a long search takes seconds)
+        rather than when the eye tracker first connects."""
+        self._samples(fps)
+        if not self.config.feedback:
+            self._inspector.arrays()
+        return self
+
     def _serve_eet(self, conn: socket.socket) -> None:
         (fps,) = struct.unpack("<B", recv_exact(conn, 1, "frame rate"))
         self.fps_requested.append(fps)

@@ -1,0 +1,15 @@
+"""``demo --headset hl2ss``: every defect photographed through the fake hl2ss headset, each one
+confirmed by the operator's recognised voice "confirm" (confirmation = "operator")."""
+
+from __future__ import annotations
+
+from bridge.demo import DemoOptions, run_demo, summary_table
+
+
+def test_demo_with_a_fake_hl2ss_headset_confirmed_by_voice():
+    lines: list[str] = []
+    result = run_demo(DemoOptions(headset="hl2ss", speed=6.0, timeout_s=150.0), lines.append)
+    assert result.success, summary_table(result) + "\n" + "\n".join(lines[-30:] + result.messages)
+    confirms = [line for line in lines if "command confirm id=hl2-1-voice-" in line and "accepted" in line]
+    assert len(confirms) >= len(result.rows)  # each photo followed a voice confirmation
+    assert any("voice: the wearer said confirm" in m for m in result.messages)
