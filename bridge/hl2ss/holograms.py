@@ -1,7 +1,9 @@
 """What the headset shows and says, from the bridge's payloads: pure state, rendered to Unity
 commands (RemoteUnityScene through the Unity message queue).
 
-Holograms: the MR drone (a flat cube coloured by its state, at its pose, looking along the
+Holograms: the MR drone (a flat cube coloured by its state: blue following, amber collecting,
+green placed, red blocked by the inspector keep-out (its viewpoint is not clear of the
+inspector, or the mission says the target waits for them to step back), at its pose, looking along the
 camera's view direction once placed), the edges of the current defect's hull (thin cubes), and
 a status text fixed in front of the wearer (camera-relative). Speech: short key events ("defect
 3 placed: say confirm", "confirm accepted", "target blocked by the keep-out").
@@ -109,10 +111,13 @@ class HeadsetView:
             self.mission_state = data["state"]
         elif kind == "target":
             did = self._defect_of_target(data.get("target_id"))
-            if data.get("decision") in ("rejected", "failed"):
+            decision = data.get("decision")
+            if decision in ("blocked", "rejected", "failed"):
                 self._note_blocked(did, data.get("reason"))
-            elif data.get("decision") == "done" and did is not None:
-                self.speech.append(f"defect {did} photographed")
+            elif decision in ("active", "done") and did is not None:
+                self.blocked.pop(did, None)  # the inspector stepped back: it flies
+                if decision == "done":
+                    self.speech.append(f"defect {did} photographed")
         self.dirty = True
 
     def on_reply(self, doc: dict, word: str | None = None) -> None:
@@ -137,7 +142,7 @@ class HeadsetView:
         if self.mr is None:
             return "hidden"
         state = self.mr.get("state", "hidden")
-        if state == "placed" and self.mr.get("defect_id") in self.blocked:
+        if state == "placed" and (self.mr.get("defect_id") in self.blocked or self.mr.get("clear_of_keepout") is False):
             return "blocked"
         return state if state in STATE_COLOURS else "hidden"
 
@@ -155,7 +160,8 @@ class HeadsetView:
         if state == "placed":
             lines.append("say 'confirm' or 'reject'")
         elif state == "blocked":
-            lines.append("blocked by the inspector keep-out: " + _short(self.blocked.get(did, ""), 80))
+            lines.append("blocked by the inspector keep-out: step back" + (": " + _short(self.blocked[did], 80) if did in self.blocked else ""))
+            lines.append("say 'confirm' (it flies once clear) or 'reject'")
         lines.append(f"mission: {self.mission_state}")
         if self.last_reply:
             lines.append(self.last_reply)

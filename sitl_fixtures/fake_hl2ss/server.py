@@ -13,7 +13,8 @@ client: docs/headset.md) on four ports:
 - **vi**: records the registered words; :meth:`say` makes a word "recognised".
 - **umq**: a RemoteUnityScene: creates, moves, colours, shows and removes objects, records every
   command, every text and every utterance. The simulated operator says "confirm" (through
-  :meth:`say`) each time the MR drone hologram turns placed-green.
+  :meth:`say`) once each time the MR drone hologram is placed somewhere new (green, or red when
+  blocked by the keep-out: the mission flies it once the inspector steps back).
 
 Faults for tests: :meth:`truncate_eet` (half a packet, then the connection closes),
 :meth:`go_offline` (every connection dropped and refused for a while), ``degenerate_triangles``.
@@ -112,6 +113,7 @@ class FakeHl2ss:
         self._last_key = 0
         self._target_last = False
         self._drone_state = "hidden"
+        self._confirmed_at: tuple | None = None
         self._truncate_after: int | None = None
         self._offline_until = 0.0
         self._clients: set[socket.socket] = set()
@@ -470,7 +472,10 @@ class FakeHl2ss:
         position = None if obj is None else to_paper("unity", tuple(float(v) for v in obj.position))
         if self._inspector is not None:
             self._inspector.notify("placed" if state == "blocked" else state, position)
-        if state == "placed" and self.config.operator_confirms:
+        if state in ("placed", "blocked") and self.config.operator_confirms and position is not None and (
+            self._confirmed_at is None or np.linalg.norm(np.subtract(position, self._confirmed_at)) > 0.01
+        ):  # once per placement; a blocked one too (it flies once the inspector steps back)
+            self._confirmed_at = position
             delay = self.config.confirm_delay_s / max(self.config.speed, 1e-6)
             timer = threading.Timer(delay, self.say, args=("confirm",))
             timer.daemon = True

@@ -72,6 +72,25 @@ def test_keepout_blocks_the_drone_in_red():
     assert "keep-out" in v.status_text()
 
 
+def test_mission_blocked_waits_then_flies_when_clear():
+    v = HeadsetView("hl2-1")
+    v.on_mr_drone(_mr("placed", defect_id=1))
+    v.on_mission({"v": 1, "kind": "target", "data": {"target_id": "hl2-1/d1", "decision": "blocked",
+                                                     "reason": "blocked by the keep-out: step back (camera 1.1 m from the inspector)"}})  # fmt: skip
+    assert v.display_state == "blocked" and "step back" in v.status_text()
+    v.on_mission({"v": 1, "kind": "target", "data": {"target_id": "hl2-1/d1", "decision": "active"}})
+    assert v.display_state == "placed"
+
+
+def test_placed_viewpoint_not_clear_of_the_keepout_shows_blocked():
+    v = HeadsetView("hl2-1")
+    v.on_mr_drone({**_mr("placed", defect_id=1), "clear_of_keepout": False})
+    assert v.display_state == "blocked"
+    assert [d.decode() for c, d in commands(v.render(KEYS)) if c == p.RUS_SAY] == ["target blocked by the keep-out"]
+    v.on_mr_drone({**_mr("placed", defect_id=1), "clear_of_keepout": True})
+    assert v.display_state == "placed"
+
+
 def test_other_headsets_targets_do_not_block_ours():
     v = HeadsetView("hl2-1")
     v.on_mr_drone(_mr("placed", defect_id=4))
