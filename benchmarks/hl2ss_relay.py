@@ -9,12 +9,14 @@ subscriber counting the samples). Two phases of ``--seconds`` each:
 
 1. **steady**: the whole mesh in the relay's surface set, no mesh changes;
 2. **mesh updates**: the fake re-meshes 4 surfaces every 0.5 s and the relay refreshes its
-   surfaces every 0.5 s, rebuilding each changed one while gaze streams in.
+   surfaces every 0.5 s, rebuilding each changed one while gaze streams in;
+3. (``--control``) the fake re-meshes as in 2 but the relay never refreshes: what the loaded
+   machine alone does to the tail.
 
 Figures: latency from a packet's last byte received to ``put`` returned (p50, p99, max; target
 p99 <= 5 ms in both phases: mesh updates never stall gaze), the sample rate, and the relay
 process's CPU (user + system, all threads, Zenoh's included) as a share of one core (target
-<= 25 % at 90 Hz). ``--compare-embree`` also measures embreex (if installed): its cast time and
+<= 25 % at 90 Hz), the mesh child process's CPU included. ``--compare-embree`` also measures embreex (if installed): its cast time and
 how long building one surface holds the GIL (what would stall the gaze thread), against ours.
 
 The machine is shared: figures are noisy, and a loaded machine inflates the tail.
@@ -46,7 +48,7 @@ def _fake(triangles: int, touch_every_s: float) -> tuple[subprocess.Popen, dict]
     return proc, info
 
 
-def phase(name: str, seconds: float, triangles: int, touch_every_s: float) -> dict:
+def phase(name: str, seconds: float, triangles: int, touch_every_s: float, refresh_s: float) -> dict:
     from bridge.hl2ss.relay import Hl2Relay, RelaySettings
     from bridge.transport import Transport, loopback_settings
 
@@ -57,18 +59,21 @@ def phase(name: str, seconds: float, triangles: int, touch_every_s: float) -> di
     received = [0]
     monitor.subscribe("gazeinspect/headset/hl2-1/gaze", lambda s: received.__setitem__(0, received[0] + 1))
     relay = Hl2Relay(RelaySettings(host="127.0.0.1", ports=info["ports"], fps=90, channels=("eet", "sm"),
-                                   mesh_radius_m=50.0, mesh_refresh_s=0.5 if touch_every_s else 2.0), relay_side)  # fmt: skip
+                                   mesh_radius_m=50.0, mesh_refresh_s=refresh_s), relay_side)  # fmt: skip
     try:
         relay.start()
         deadline = time.monotonic() + 30
-        while relay.stats.triangles < info["triangles"] * 0.99 and time.monotonic() < deadline:
+        while not relay.stats.mesh_updates and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(1.0)  # warm up
         relay.latencies_s.clear()
-        s0, u0, cpu0, t0 = relay.stats.samples, relay.stats.mesh_updates, benchlib.cpu_seconds(), time.monotonic()
+        child = relay._mesh.pid if relay._mesh is not None else None
+        child_cpu = (lambda: benchlib.cpu_seconds(child)) if child else (lambda: 0.0)
+        s0, u0, t0 = relay.stats.samples, relay.stats.mesh_updates, time.monotonic()
+        cpu0, ccpu0 = benchlib.cpu_seconds(), child_cpu()
         time.sleep(seconds)
         wall = time.monotonic() - t0
-        cpu = benchlib.cpu_seconds() - cpu0
+        cpu, mesh_cpu = benchlib.cpu_seconds() - cpu0, child_cpu() - ccpu0
         lat = list(relay.latencies_s)
         samples, updates = relay.stats.samples - s0, relay.stats.mesh_updates - u0
     finally:
@@ -84,14 +89,16 @@ def phase(name: str, seconds: float, triangles: int, touch_every_s: float) -> di
         f"{name}_p99_ms": pct["p99_ms"],
         f"{name}_max_ms": float(np.max(lat)) * 1e3 if lat else float("nan"),
         f"{name}_rate_hz": samples / wall,
-        f"{name}_cpu_pct_of_core": 100.0 * cpu / wall,
+        f"{name}_cpu_pct_of_core": 100.0 * (cpu + mesh_cpu) / wall,
+        f"{name}_gaze_process_cpu_pct_of_core": 100.0 * cpu / wall,
         f"{name}_mesh_updates": updates,
         f"{name}_received": received[0],
         f"{name}_valid_pct": 100.0 * relay.stats.valid / max(relay.stats.samples, 1),
     }
     print(f"{name}: {relay.stats.triangles:,} triangles in {relay.stats.surfaces} surfaces, {samples} samples in {wall:.1f} s "
           f"({fig[f'{name}_rate_hz']:.1f} Hz), {updates} mesh updates; latency p50 {pct['p50_ms']:.3f} ms, p99 {pct['p99_ms']:.3f} ms, "
-          f"max {fig[f'{name}_max_ms']:.2f} ms; CPU {fig[f'{name}_cpu_pct_of_core']:.1f} % of a core; valid {fig[f'{name}_valid_pct']:.0f} %")  # fmt: skip
+          f"max {fig[f'{name}_max_ms']:.2f} ms; CPU {fig[f'{name}_cpu_pct_of_core']:.1f} % of a core (relay process "
+          f"{fig[f'{name}_gaze_process_cpu_pct_of_core']:.1f} % + mesh process); valid {fig[f'{name}_valid_pct']:.0f} %")  # fmt: skip
     return fig
 
 
@@ -171,13 +178,16 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--triangles", type=int, default=120_000)
     ap.add_argument("--compare-embree", action="store_true")
+    ap.add_argument("--control", action="store_true", help="a third phase: the fake re-meshes as in phase 2 but the relay does not refresh (the machine's share of the tail)")
     ap.add_argument("--quick", action="store_true", help="4 s a phase")
     args = ap.parse_args()
     seconds = 4.0 if args.quick else args.seconds
     print(benchlib.machine_line() + " (shared machine: figures are noisy)")
     figures = {}
-    figures.update(phase("steady", seconds, args.triangles, 0.0))
-    figures.update(phase("updates", seconds, args.triangles, 0.5))
+    figures.update(phase("steady", seconds, args.triangles, 0.0, 2.0))
+    figures.update(phase("updates", seconds, args.triangles, 0.5, 0.5))
+    if args.control:
+        figures.update(phase("control", seconds, args.triangles, 0.5, 1e6))
     if args.compare_embree:
         figures.update(compare_embree(args.triangles))
     targets = {"steady_p99_ms": "<= 5", "updates_p99_ms": "<= 5", "steady_cpu_pct_of_core": "<= 25"}

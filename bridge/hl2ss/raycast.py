@@ -42,8 +42,8 @@ class SurfaceMesh:
     e1: np.ndarray  # (M, 3) v1 - v0
     e2: np.ndarray  # (M, 3) v2 - v0
     normal: np.ndarray  # (M, 3) unit face normals, outward
-    leaf_lo: np.ndarray  # (L, 3)
-    leaf_hi: np.ndarray  # (L, 3)
+    leaf_lo: np.ndarray  # (3, L) axis-major: each slab step runs on a contiguous row
+    leaf_hi: np.ndarray  # (3, L)
     leaf_start: np.ndarray  # (L + 1,) triangle offsets
     dropped: dict[str, int] = field(default_factory=dict)  # reason -> triangles dropped
 
@@ -102,16 +102,16 @@ def build_surface(surface_id: bytes, update_time: int, vertices, triangles, vert
     leaf_start = np.append(starts, len(a))
     if len(a):
         pts = np.stack([a, a + e1, a + e2], axis=1)  # (M, 3 vertices, 3)
-        leaf_lo = np.minimum.reduceat(pts.min(axis=1), starts, axis=0)
-        leaf_hi = np.maximum.reduceat(pts.max(axis=1), starts, axis=0)
+        leaf_lo = np.ascontiguousarray(np.minimum.reduceat(pts.min(axis=1), starts, axis=0).T)
+        leaf_hi = np.ascontiguousarray(np.maximum.reduceat(pts.max(axis=1), starts, axis=0).T)
     else:
-        leaf_lo = leaf_hi = np.zeros((0, 3))
+        leaf_lo = leaf_hi = np.zeros((3, 0))
     return SurfaceMesh(surface_id, update_time, a, e1, e2, n, leaf_lo, leaf_hi, leaf_start, dropped)
 
 
-def _slab(lo: np.ndarray, hi: np.ndarray, o: np.ndarray, inv: np.ndarray, max_distance_m: float) -> np.ndarray:
+def _slab(lo: np.ndarray, hi: np.ndarray, o: np.ndarray, inv: np.ndarray, max_distance_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Which of the axis-major boxes ``lo``/``hi`` (3, K) the ray ``o + t d`` (``inv = 1/d``) meets
-    for some ``0 <= t <= max_distance_m``."""
+    for some ``0 <= t <= max_distance_m``, and where it enters each."""
     with np.errstate(over="ignore", invalid="ignore"):
         t1 = (lo[0] - o[0]) * inv[0]
         t2 = (hi[0] - o[0]) * inv[0]
@@ -121,7 +121,41 @@ def _slab(lo: np.ndarray, hi: np.ndarray, o: np.ndarray, inv: np.ndarray, max_di
             t2 = (hi[k] - o[k]) * inv[k]
             np.maximum(near, np.minimum(t1, t2), out=near)
             np.minimum(far, np.maximum(t1, t2), out=far)
-    return (far >= np.maximum(near, 0.0)) & (near <= max_distance_m)
+    return (far >= np.maximum(near, 0.0)) & (near <= max_distance_m), near
+
+
+def _nearest_triangle(s: SurfaceMesh, o: np.ndarray, d: np.ndarray, inv: np.ndarray, max_distance_m: float) -> tuple[float, int] | None:
+    """Distance and index of the nearest triangle of ``s`` the unit ray meets (two-sided
+    Moller-Trumbore on the triangles of the leaves its slab test passes)."""
+    hit, _ = _slab(s.leaf_lo, s.leaf_hi, o, inv, max_distance_m)
+    leaves = np.flatnonzero(hit)
+    if not len(leaves):
+        return None
+    a, b = s.leaf_start[leaves], s.leaf_start[leaves + 1]
+    counts = b - a
+    idx = np.repeat(a - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+    v0, e1, e2 = s.v0[idx], s.e1[idx], s.e2[idx]
+    dx, dy, dz = d
+    # p = d x e2
+    px = dy * e2[:, 2] - dz * e2[:, 1]
+    py = dz * e2[:, 0] - dx * e2[:, 2]
+    pz = dx * e2[:, 1] - dy * e2[:, 0]
+    det = e1[:, 0] * px + e1[:, 1] * py + e1[:, 2] * pz
+    ok = np.abs(det) > _EPS_DET
+    inv_det = 1.0 / np.where(ok, det, 1.0)
+    sv = o - v0
+    u = (sv[:, 0] * px + sv[:, 1] * py + sv[:, 2] * pz) * inv_det
+    # q = s x e1
+    qx = sv[:, 1] * e1[:, 2] - sv[:, 2] * e1[:, 1]
+    qy = sv[:, 2] * e1[:, 0] - sv[:, 0] * e1[:, 2]
+    qz = sv[:, 0] * e1[:, 1] - sv[:, 1] * e1[:, 0]
+    v = (dx * qx + dy * qy + dz * qz) * inv_det
+    t = (e2[:, 0] * qx + e2[:, 1] * qy + e2[:, 2] * qz) * inv_det
+    ok &= (u >= 0.0) & (v >= 0.0) & (u + v <= 1.0) & (t > 1e-6) & (t <= max_distance_m)
+    if not ok.any():
+        return None
+    k = int(np.argmin(np.where(ok, t, np.inf)))
+    return float(t[k]), int(idx[k])
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,31 +170,18 @@ class RayHit:
 class SurfaceSet:
     """An immutable set of surfaces cast against together; ``with_surfaces`` makes the next one.
 
-    The relay swaps the whole set in one assignment, so a cast always sees one consistent
-    snapshot and never waits for an update.
+    Each surface keeps its own arrays (making the next set copies no triangles), and the relay
+    swaps the whole set in one assignment, so a cast always sees one consistent snapshot and
+    never waits for an update.
     """
 
     def __init__(self, surfaces: dict[bytes, SurfaceMesh] | None = None):
         self.surfaces: dict[bytes, SurfaceMesh] = dict(surfaces or {})
-        parts = [s for s in self.surfaces.values() if s.triangle_count]
-        self._surface_count = len(parts)
-        if parts:
-            self._v0 = np.concatenate([s.v0 for s in parts])
-            self._e1 = np.concatenate([s.e1 for s in parts])
-            self._e2 = np.concatenate([s.e2 for s in parts])
-            self._n = np.concatenate([s.normal for s in parts])
-            # boxes stored axis-major (3, L) so each slab step runs on contiguous arrays
-            self._lo = np.ascontiguousarray(np.concatenate([s.leaf_lo for s in parts]).T)
-            self._hi = np.ascontiguousarray(np.concatenate([s.leaf_hi for s in parts]).T)
-            self._s_lo = np.ascontiguousarray(np.stack([s.leaf_lo.min(axis=0) for s in parts]).T)
-            self._s_hi = np.ascontiguousarray(np.stack([s.leaf_hi.max(axis=0) for s in parts]).T)
-            self._leaf_offset = np.cumsum([0] + [len(s.leaf_lo) for s in parts])
-            offsets = np.cumsum([0] + [s.triangle_count for s in parts])
-            self._leaf_a = np.concatenate([s.leaf_start[:-1] + o for s, o in zip(parts, offsets)])
-            self._leaf_b = np.concatenate([s.leaf_start[1:] + o for s, o in zip(parts, offsets)])
-            self._tri_surface = np.repeat(np.arange(len(parts)), [s.triangle_count for s in parts])
-            self._ids = [s.surface_id for s in parts]
-        self.triangle_count = sum(s.triangle_count for s in parts)
+        self._parts = [s for s in self.surfaces.values() if s.triangle_count]
+        if self._parts:
+            self._s_lo = np.stack([s.leaf_lo.min(axis=1) for s in self._parts], axis=1)
+            self._s_hi = np.stack([s.leaf_hi.max(axis=1) for s in self._parts], axis=1)
+        self.triangle_count = sum(s.triangle_count for s in self._parts)
 
     def with_surfaces(self, updated: dict[bytes, SurfaceMesh], removed: set[bytes] = frozenset()) -> SurfaceSet:  # type: ignore[assignment]
         merged = {k: v for k, v in self.surfaces.items() if k not in removed}
@@ -169,7 +190,7 @@ class SurfaceSet:
 
     def cast(self, origin, direction, max_distance_m: float = 20.0) -> RayHit | None:
         """The nearest triangle the ray meets within ``max_distance_m``, or None."""
-        if not self._surface_count:
+        if not self._parts:
             return None
         o = np.asarray(origin, dtype=np.float64)
         d = np.asarray(direction, dtype=np.float64)
@@ -179,41 +200,18 @@ class SurfaceSet:
         d = d / length
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
             inv = np.where(np.abs(d) > 1e-300, 1.0 / np.where(d == 0, 1.0, d), _BIG)
-        surfaces = np.flatnonzero(_slab(self._s_lo, self._s_hi, o, inv, max_distance_m))
-        if not len(surfaces):
+        hit, near = _slab(self._s_lo, self._s_hi, o, inv, max_distance_m)
+        candidates = np.flatnonzero(hit)
+        best: tuple[float, int, SurfaceMesh] | None = None
+        for i in candidates[np.argsort(near[candidates])]:  # nearest box first
+            if best is not None and near[i] > best[0]:
+                break
+            s = self._parts[int(i)]
+            found = _nearest_triangle(s, o, d, inv, max_distance_m if best is None else best[0])
+            if found is not None and (best is None or found[0] < best[0]):
+                best = (found[0], found[1], s)
+        if best is None:
             return None
-        if len(surfaces) == self._surface_count:
-            leaf_ids = np.arange(self._lo.shape[1])
-        else:
-            leaf_ids = np.concatenate([np.arange(self._leaf_offset[i], self._leaf_offset[i + 1]) for i in surfaces])
-        leaves = leaf_ids[_slab(self._lo[:, leaf_ids], self._hi[:, leaf_ids], o, inv, max_distance_m)]
-        if not len(leaves):
-            return None
-        a, b = self._leaf_a[leaves], self._leaf_b[leaves]
-        counts = b - a
-        idx = np.repeat(a - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
-        v0, e1, e2 = self._v0[idx], self._e1[idx], self._e2[idx]
-        dx, dy, dz = d
-        # p = d x e2
-        px = dy * e2[:, 2] - dz * e2[:, 1]
-        py = dz * e2[:, 0] - dx * e2[:, 2]
-        pz = dx * e2[:, 1] - dy * e2[:, 0]
-        det = e1[:, 0] * px + e1[:, 1] * py + e1[:, 2] * pz
-        ok = np.abs(det) > _EPS_DET
-        inv_det = 1.0 / np.where(ok, det, 1.0)
-        s = o - v0
-        u = (s[:, 0] * px + s[:, 1] * py + s[:, 2] * pz) * inv_det
-        # q = s x e1
-        qx = s[:, 1] * e1[:, 2] - s[:, 2] * e1[:, 1]
-        qy = s[:, 2] * e1[:, 0] - s[:, 0] * e1[:, 2]
-        qz = s[:, 0] * e1[:, 1] - s[:, 1] * e1[:, 0]
-        v = (dx * qx + dy * qy + dz * qz) * inv_det
-        t = (e2[:, 0] * qx + e2[:, 1] * qy + e2[:, 2] * qz) * inv_det
-        ok &= (u >= 0.0) & (v >= 0.0) & (u + v <= 1.0) & (t > 1e-6) & (t <= max_distance_m)
-        if not ok.any():
-            return None
-        k = int(np.argmin(np.where(ok, t, np.inf)))
-        tri = int(idx[k])
-        normal = self._n[tri]
-        distance = float(t[k])
-        return RayHit(distance, o + distance * d, normal, self._ids[int(self._tri_surface[tri])], bool(normal @ d > 0.0))
+        distance, tri, s = best
+        normal = s.normal[tri]
+        return RayHit(distance, o + distance * d, normal, s.surface_id, bool(normal @ d > 0.0))

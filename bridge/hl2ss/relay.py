@@ -10,8 +10,10 @@ channel reconnects with back-off; the Zenoh session is never touched):
   headset's wire frame. No hit, an invalid eye-tracker flag, no pose, or a ray that meets a
   surface from behind (eye inside a mesh): ``valid: false``, counted by reason.
 - **sm**: every ``mesh_refresh_s`` the observed volume is set to a sphere around the latest
-  gaze point; new or changed surfaces are fetched and built off the gaze thread, surfaces no
-  longer observed are dropped, and the new :class:`SurfaceSet` is swapped in in one assignment.
+  gaze point; new or changed surfaces are fetched and built in a child process
+  (``bridge.hl2ss.mesh_keeper``: in this process the GIL-holding build would delay the gaze
+  thread), surfaces no longer observed are dropped, and the new :class:`SurfaceSet` is swapped
+  in in one assignment.
 - **vi**: the voice commands are registered; each recognised word (confidence at least
   ``min_voice_confidence``) becomes a command on ``<prefix>/headset/<id>/command`` with a fresh
   id ("confirm"/"reject" name the defect whose MR drone is placed).
@@ -28,6 +30,7 @@ import math
 import secrets
 import socket
 import struct
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -39,12 +42,14 @@ from bridge.codec import SCHEMA_VERSION, encode_json
 from bridge.hl2ss import protocol as p
 from bridge.hl2ss.geometry import pose_ray_to_world, world_to_wire
 from bridge.hl2ss.holograms import VOICE_WORDS, HeadsetView, create_holograms, keys_from_results, place_text, voice_command
+from bridge.hl2ss.mesh_keeper import MeshKeeper, MeshProcess
 from bridge.hl2ss.net import ConnectionClosed, connect, recv_exact
-from bridge.hl2ss.raycast import SurfaceSet, build_surface
+from bridge.hl2ss.raycast import SurfaceSet
 from bridge.keys import Keys
 
 log = logging.getLogger(__name__)
 
+GIL_SWITCH_INTERVAL_S = 0.0005
 INVALID_REASONS = ("eye_tracker", "calibration", "no_pose", "non_finite", "no_hit", "back_face")
 
 
@@ -65,6 +70,7 @@ class RelaySettings:
     default_gaze_distance_m: float = 2.0  # where the mesh sphere goes before any hit
     connect_timeout_s: float = 3.0
     read_timeout_s: float = 3.0  # a silent channel is dropped and reconnected after this long
+    mesh_process: bool = True  # spatial mapping in a child process (bridge.hl2ss.mesh_keeper), off the gaze path
     reconnect_s: float = 0.5
     reconnect_max_s: float = 5.0
     voice_poll_s: float = 0.1
@@ -177,14 +183,24 @@ class Hl2Relay:
         self._voice_commands: dict[str, str] = {}  # command id -> word
         self._back_face_logged = 0.0
         self._subscriptions: list[Any] = []
-        sessions = {"eet": self._eet_session, "sm": self._sm_session, "vi": self._vi_session, "umq": self._umq_session}
-        self.channels = {name: _Channel(self, name, sessions[name]) for name in settings.channels}
+        sessions = {"eet": self._eet_session, "vi": self._vi_session, "umq": self._umq_session}
+        self._mesh: MeshProcess | None = None
+        if "sm" in settings.channels and settings.mesh_process:
+            self._mesh = MeshProcess(self)
+        elif "sm" in settings.channels:
+            sessions["sm"] = MeshKeeper(settings, self.stop_event, self.stats, lambda: tuple(self._focus), self.swap_surfaces).session
+        self.channels = {name: _Channel(self, name, sessions[name]) for name in settings.channels if name in sessions}
 
     # ------------------------------------------------------------------ lifecycle
 
     def start(self) -> Hl2Relay:
         s = self.settings
         hid = s.headset_id
+        if sys.getswitchinterval() > GIL_SWITCH_INTERVAL_S:
+            # A mesh update is many short numpy steps on the sm thread; at Python's default 5 ms
+            # switch interval the gaze thread could wait that long for the GIL behind it.
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+            log.info("hl2-relay: Python thread switch interval set to %.1f ms (mesh updates must not delay gaze)", GIL_SWITCH_INTERVAL_S * 1e3)
         subs = [
             (self.keys.headset(hid, "mr_drone"), self._on_mr_drone),
             (self.keys.headset(hid, "defect"), self._on_defect),
@@ -197,6 +213,8 @@ class Hl2Relay:
             "hl2-relay start headset=%s host=%s frame=%s fps=%d channels=%s protocol=%s",
             hid, s.host, s.frame, s.fps, ",".join(s.channels), p.HL2SS_PROTOCOL_VERSION,
         )  # fmt: skip
+        if self._mesh is not None:
+            self._mesh.start()
         for ch in self.channels.values():
             ch.thread.start()
         return self
@@ -208,6 +226,8 @@ class Hl2Relay:
             ch.interrupt()
         for ch in self.channels.values():
             ch.thread.join(timeout_s)
+        if self._mesh is not None:
+            self._mesh.stop(timeout_s)
         for sub in self._subscriptions:
             try:
                 sub.undeclare()
@@ -218,7 +238,8 @@ class Hl2Relay:
 
     def wait_connected(self, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
-        return all(ch.connected.wait(max(0.0, deadline - time.monotonic())) for ch in self.channels.values())
+        events = [ch.connected for ch in self.channels.values()] + ([self._mesh.connected] if self._mesh is not None else [])
+        return all(e.wait(max(0.0, deadline - time.monotonic())) for e in events)
 
     # ------------------------------------------------------------------ gaze in
 
@@ -272,13 +293,13 @@ class Hl2Relay:
                     h = self.surfaces.cast(o, direction, self.settings.max_gaze_distance_m)
                     if h is None:
                         reason = "no_hit"
-                        self._focus = o + self.settings.default_gaze_distance_m * direction
+                        self._set_focus(o + self.settings.default_gaze_distance_m * direction)
                     elif h.back_face:
                         reason = "back_face"
                         self._log_back_face(o, h)
                     else:
                         hit, normal = h.point, h.normal
-                        self._focus = h.point
+                        self._set_focus(h.point)
         if reason is None:
             st.valid += 1
         else:
@@ -306,60 +327,19 @@ class Hl2Relay:
 
     # ------------------------------------------------------------------ spatial mapping
 
-    def _sm_session(self, sock: socket.socket) -> None:
-        s, stop = self.settings, self.stop_event
-        known: dict[bytes, int] = {sid: m.update_time for sid, m in self.surfaces.surfaces.items()}
-        while not stop.is_set():
-            centre = tuple(float(v) for v in self._focus)
-            sock.sendall(p.pack_sm_sphere(centre, s.mesh_radius_m))
-            sock.sendall(struct.pack("<B", p.SM_GET_OBSERVED_SURFACES))
-            (count,) = struct.unpack("<I", recv_exact(sock, 4, "surface count"))
-            raw = recv_exact(sock, count * p.SM_SURFACE_INFO.size, "surface list") if count else b""
-            observed = dict(p.SM_SURFACE_INFO.unpack_from(raw, i * p.SM_SURFACE_INFO.size) for i in range(count))
-            removed = set(known) - set(observed)
-            wanted = [sid for sid, t in observed.items() if known.get(sid) != t]
-            updated = self._fetch_meshes(sock, wanted, observed) if wanted else {}
-            if updated or removed:
-                self.surfaces = self.surfaces.with_surfaces(updated, removed)
-                for sid in removed:
-                    known.pop(sid, None)
-                known.update({sid: m.update_time for sid, m in updated.items()})
-                st = self.stats
-                st.mesh_updates += 1
-                st.surfaces, st.triangles = len(self.surfaces.surfaces), self.surfaces.triangle_count
-                log.info(
-                    "hl2ss spatial mapping: %d surfaces updated, %d dropped; now %d surfaces, %d triangles around %s",
-                    len(updated), len(removed), st.surfaces, st.triangles, np.round(centre, 2).tolist(),
-                )  # fmt: skip
-            stop.wait(s.mesh_refresh_s)
+    def _set_focus(self, point: np.ndarray) -> None:
+        """Where the spatial-mapping sphere goes next (the latest gaze point)."""
+        self._focus = point
+        if self._mesh is not None:
+            self._mesh.set_focus(point)
 
-    def _fetch_meshes(self, sock: socket.socket, wanted: list[bytes], observed: dict[bytes, int]) -> dict:
-        formats = (p.SM_POSITION_FLOAT32, p.SM_INDEX_UINT32, p.SM_NORMAL_FLOAT32)
-        sock.sendall(p.pack_sm_get_meshes(wanted, self.settings.max_triangles_per_m3, *formats))
-        meshes = {}
-        for _ in wanted:
-            index, status, lengths, scale, pose, bounds = p.unpack_sm_mesh_header(recv_exact(sock, p.SM_MESH_HEADER.size, "mesh header"))
-            if index >= len(wanted):
-                raise p.ProtocolError(f"mesh reply for task {index} of {len(wanted)}")
-            if status != 0:
-                log.warning("hl2ss spatial mapping: surface %s: the headset could not compute its mesh (status %d)", wanted[index].hex()[:8], status)
-                continue
-            buffers = tuple(recv_exact(sock, n, "mesh buffer") if n else b"" for n in lengths)
-            meshes[index] = p.unpack_sm_mesh(index, scale, pose, bounds, buffers, formats)  # type: ignore[arg-type]
-        built = {}
-        for index, mesh in meshes.items():  # one surface at a time: the gaze thread runs in between
-            sid = wanted[index]
-            surface = build_surface(sid, observed[sid], mesh.world_vertices(), mesh.indices, mesh.world_normals())
-            if surface.dropped:
-                for reason, n in surface.dropped.items():
-                    self.stats.triangles_dropped[reason] += n
-                log.warning(
-                    "hl2ss spatial mapping: surface %s: dropped %s of %d triangles (degenerate); kept %d",
-                    sid.hex()[:8], ", ".join(f"{n} {r}" for r, n in surface.dropped.items()), len(mesh.indices), surface.triangle_count,
-                )  # fmt: skip
-            built[sid] = surface
-            time.sleep(0)
-        return built
+    def swap_surfaces(self, updated: dict, removed: set) -> None:
+        """Make the next surface set the current one (a single assignment: casts never wait)."""
+        self.surfaces = self.surfaces.with_surfaces(updated, removed)
+        st = self.stats
+        st.mesh_updates += 1
+        st.surfaces, st.triangles = len(self.surfaces.surfaces), self.surfaces.triangle_count
+        log.info("hl2ss spatial mapping: now %d surfaces, %d triangles", st.surfaces, st.triangles)
 
     # ------------------------------------------------------------------ voice in
 
