@@ -255,13 +255,7 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
     from sitl_fixtures.headset_sim import HeadsetSim, HeadsetSimConfig
 
     started = time.monotonic()
-    tmp = None
-    if options.out_dir:
-        out = Path(options.out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="gaze-inspect-demo-")
-        out = Path(tmp.name)
+    out, tmp = demo_out_dir(options)
     journal = out / "journal.sqlite3"
     journal.unlink(missing_ok=True)
     session = out / "session.jsonl" if options.out_dir else None
@@ -300,19 +294,7 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
             "time, watching its MR drone and confirming each placed one"
         )
         sim.start(headset_transport)
-        timed_out = not _wait_for_end(sim, collector, runtime, options.timeout_s)
-        defects, captures, _ = collector.snapshot()
-        rows, extra = match_rows(sim.inspector.scene, sim.config.frame, defects, captures)
-        result = DemoResult(rows, time.monotonic() - started, timed_out, extra)
-        if timed_out:
-            missing = ", ".join(r.name for r in rows if not r.photographed)
-            result.messages.append(
-                f"timed out after {options.timeout_s:.0f} s: not photographed: {missing or '-'} "
-                f"(mission state {collector.mission_state})"
-            )
-        elif not result.success:
-            missing = ", ".join(r.name for r in rows if not r.photographed)
-            result.messages.append(f"the inspection ended without a photo of: {missing}")
+        result = demo_result(sim, collector, runtime, options, started)
         if options.out_dir:
             result.messages.append(f"session: {session}; journal: {journal}")
         return result
@@ -329,6 +311,36 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
         px4.stop()
         if tmp is not None:
             tmp.cleanup()
+
+
+def demo_out_dir(options: DemoOptions) -> tuple[Path, Any]:
+    """Where the demo writes (``--out``, else a temporary directory) and the temporary
+    directory to clean up (None for ``--out``)."""
+    if options.out_dir:
+        out = Path(options.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        return out, None
+    tmp = tempfile.TemporaryDirectory(prefix="gaze-inspect-demo-")
+    return Path(tmp.name), tmp
+
+
+def demo_result(sim: Any, collector: Collector, runtime: Any, options: DemoOptions, started: float) -> DemoResult:
+    """Wait for the end of the inspection; the result, saying what is missing if anything.
+
+    ``sim`` is the headset: ``done`` (an Event), ``inspector.scene`` and ``config.frame``."""
+    timed_out = not _wait_for_end(sim, collector, runtime, options.timeout_s)
+    defects, captures, _ = collector.snapshot()
+    rows, extra = match_rows(sim.inspector.scene, sim.config.frame, defects, captures)
+    result = DemoResult(rows, time.monotonic() - started, timed_out, extra)
+    missing = ", ".join(r.name for r in rows if not r.photographed)
+    if timed_out:
+        result.messages.append(
+            f"timed out after {options.timeout_s:.0f} s: not photographed: {missing or '-'} "
+            f"(mission state {collector.mission_state})"
+        )
+    elif not result.success:
+        result.messages.append(f"the inspection ended without a photo of: {missing}")
+    return result
 
 
 def _wait_for_end(sim: Any, collector: Collector, runtime: Any, timeout_s: float) -> bool:

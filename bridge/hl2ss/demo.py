@@ -12,10 +12,8 @@ command, and the reply is shown and spoken.
 from __future__ import annotations
 
 import math
-import tempfile
 import time
 from dataclasses import replace
-from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Callable
 
@@ -33,13 +31,7 @@ def run_hl2ss_demo(options: Any, sink: Callable[[str], None]) -> Any:
     from sitl_fixtures.fake_px4 import FakePX4, FakePX4Config
 
     started = time.monotonic()
-    tmp = None
-    if options.out_dir:
-        out = Path(options.out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="gaze-inspect-demo-")
-        out = Path(tmp.name)
+    out, tmp = d.demo_out_dir(options)
     journal = out / "journal.sqlite3"
     journal.unlink(missing_ok=True)
 
@@ -75,20 +67,12 @@ def run_hl2ss_demo(options: Any, sink: Callable[[str], None]) -> Any:
         say(f"hl2-relay for {d.DEMO_HEADSET}: gaze ray cast on the headset's mesh, MR drone as a hologram, voice commands; "
             f"simulated inspector (seed {options.seed}) at {options.speed:g}x real time, confirming by voice")  # fmt: skip
         sim = SimpleNamespace(done=headset.done, inspector=SimpleNamespace(scene=headset.scene), config=SimpleNamespace(frame="openxr"))
-        timed_out = not d._wait_for_end(sim, collector, runtime, options.timeout_s)
-        defects, captures, _ = collector.snapshot()
-        rows, extra = d.match_rows(headset.scene, "openxr", defects, captures)
-        result = d.DemoResult(rows, time.monotonic() - started, timed_out, extra)
-        heard = ", ".join(headset.heard) or "nothing"
-        result.messages.append(
-            f"voice: the wearer said {heard}; relay sent {relay.stats.commands_sent} commands, got {relay.stats.replies} replies; "
-            f"headset spoke {len(headset.speech)} times; gaze {relay.stats.samples} samples ({relay.stats.valid} valid)"
-        )
-        if timed_out:
-            missing = ", ".join(r.name for r in rows if not r.photographed)
-            result.messages.append(f"timed out after {options.timeout_s:.0f} s: not photographed: {missing or '-'} (mission state {collector.mission_state})")
-        elif not result.success:
-            result.messages.append(f"the inspection ended without a photo of: {', '.join(r.name for r in rows if not r.photographed)}")
+        result = d.demo_result(sim, collector, runtime, options, started)
+        result.messages.insert(0,
+            f"voice: the wearer said {', '.join(headset.heard) or 'nothing'}; relay sent {relay.stats.commands_sent} commands, "
+            f"got {relay.stats.replies} replies; headset spoke {len(headset.speech)} times; gaze {relay.stats.samples} samples "
+            f"({relay.stats.valid} valid)"
+        )  # fmt: skip
         return result
     finally:
         if relay is not None:

@@ -113,8 +113,11 @@ def _stats_snapshot(stats: Any) -> dict:
 def _worker(settings: Any, conn: Any, focus: Any, stop: Any, level: int) -> None:
     """The child process: one spatial-mapping channel, each change sent to the parent."""
     import os
+    import signal
 
     from bridge.hl2ss.relay import RelayStats, _Channel
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the relay stops us
 
     try:
         os.nice(MESH_PROCESS_NICE)  # background work: the gaze thread wins a contended CPU
