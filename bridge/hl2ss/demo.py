@@ -61,7 +61,8 @@ def run_hl2ss_demo(options: Any, sink: Callable[[str], None]) -> Any:
         formatter = LineFormatter(attention_every_s=math.inf, telemetry_every_s=10.0)
         Monitor(Keys(config.prefix), say, formatter=formatter, on_payload=collector.on_payload).attach(monitor_transport)
         relay_transport = Transport.open(loopback_settings(connect_ports=[port]))
-        relay = Hl2Relay(relay_settings(config, d.DEMO_HEADSET, "127.0.0.1", ports=headset.ports, mesh_refresh_s=1.0), relay_transport)
+        relay = Hl2Relay(relay_settings(config, d.DEMO_HEADSET, "127.0.0.1", ports=headset.ports, mesh_refresh_s=1.0,
+                                     read_timeout_s=10.0), relay_transport)  # a loaded machine may stall the fake a while
         time.sleep(0.3)  # let the sessions' declarations reach each other
         relay.start()
         say(f"hl2-relay for {d.DEMO_HEADSET}: gaze ray cast on the headset's mesh, MR drone as a hologram, voice commands; "
@@ -71,7 +72,8 @@ def run_hl2ss_demo(options: Any, sink: Callable[[str], None]) -> Any:
         result.messages.insert(0,
             f"voice: the wearer said {', '.join(headset.heard) or 'nothing'}; relay sent {relay.stats.commands_sent} commands, "
             f"got {relay.stats.replies} replies; headset spoke {len(headset.speech)} times; gaze {relay.stats.samples} samples "
-            f"({relay.stats.valid} valid)"
+            f"({relay.stats.valid} valid); drone hologram states {'/'.join(headset.drone_states[-8:]) or '-'}; "
+            f"words registered {len(headset.registered_words)}; reconnects {dict(relay.stats.disconnects)}"
         )  # fmt: skip
         return result
     finally:

@@ -477,6 +477,14 @@ class FakeHl2ss:
         ):  # once per placement; a blocked one too (it flies once the inspector steps back)
             self._confirmed_at = position
             delay = self.config.confirm_delay_s / max(self.config.speed, 1e-6)
-            timer = threading.Timer(delay, self.say, args=("confirm",))
+            timer = threading.Timer(delay, self._say_confirm)
+            timer.daemon = True
+            timer.start()
+
+    def _say_confirm(self, tries: int = 20) -> None:
+        """The wearer says "confirm"; again a little later while no voice client has registered it."""
+        if not self.say("confirm") and tries > 1 and not self.stop_event.is_set():
+            log.info("fake hl2ss: 'confirm' is not a registered word yet; saying it again in 0.5 s")
+            timer = threading.Timer(0.5, self._say_confirm, args=(tries - 1,))
             timer.daemon = True
             timer.start()

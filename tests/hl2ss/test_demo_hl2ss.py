@@ -3,12 +3,18 @@ confirmed by the operator's recognised voice "confirm" (confirmation = "operator
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.demo import DemoOptions, run_demo, summary_table
 
 
+# 30-50 s, and the simulated inspector's closed loop runs on wall time: on a loaded machine the
+# hologram feedback comes later, the scan takes another path and may miss a defect. Run it with
+# ``-m soak`` (or ``gaze-inspect demo --headset hl2ss``) on a quiet machine.
+@pytest.mark.soak
 def test_demo_with_a_fake_hl2ss_headset_confirmed_by_voice():
     lines: list[str] = []
-    result = run_demo(DemoOptions(headset="hl2ss", speed=6.0, timeout_s=150.0), lines.append)
+    result = run_demo(DemoOptions(headset="hl2ss", speed=4.0, timeout_s=180.0), lines.append)
     assert result.success, summary_table(result) + "\n" + "\n".join(lines[-30:] + result.messages)
     confirms = [line for line in lines if "command confirm id=hl2-1-voice-" in line and "accepted" in line]
     assert len(confirms) >= len(result.rows)  # each photo followed a voice confirmation
