@@ -48,7 +48,7 @@ def _ports(items: list[str]) -> dict[str, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.commands.run import configure_logging
+    from bridge.cli import configure_logging
     from bridge.config import BridgeConfig, ConfigError, load_config
     from bridge.hl2ss.relay import Hl2Relay, relay_settings
     from bridge.transport import Transport, TransportError, settings_from_arguments
