@@ -43,6 +43,9 @@ def run(args: argparse.Namespace) -> int:
         timeout_s=args.timeout_s, out_dir=args.out, camera=args.camera, record=args.record, foxglove=args.foxglove,
         headset=args.headset,
     )  # fmt: skip
+    if args.foxglove and args.headset == "hl2ss":
+        print("gaze-inspect demo: --foxglove is not available with --headset hl2ss yet", file=sys.stderr)
+        return 2
     if args.foxglove:
         from bridge.foxglove import parse_host_port
 
