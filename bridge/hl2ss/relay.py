@@ -50,6 +50,7 @@ from bridge.keys import Keys
 log = logging.getLogger(__name__)
 
 GIL_SWITCH_INTERVAL_S = 0.0005
+STABLE_SESSION_S = 2.0  # a session this long counts as working again (back-off and log lines reset)
 INVALID_REASONS = ("eye_tracker", "calibration", "no_pose", "non_finite", "no_hit", "back_face")
 
 
@@ -117,11 +118,12 @@ class _Channel:
         s, stop = self.relay.settings, self.relay.stop_event
         delay, failing = s.reconnect_s, False
         where = f"{s.host}:{self.port}"
+        quiet = False  # the last session failed at once: say nothing until one lasts
         while not stop.is_set():
             try:
                 sock = connect(s.host, self.port, s.connect_timeout_s)
             except OSError as e:
-                if not failing:
+                if not failing and not quiet:
                     log.warning("hl2ss %s %s: cannot connect (%s); retrying with back-off up to %.0f s", self.name, where, e, s.reconnect_max_s)
                 failing = True
                 stop.wait(delay)
@@ -129,18 +131,18 @@ class _Channel:
                 continue
             sock.settimeout(s.read_timeout_s)
             self.sock = sock
-            failing, delay = False, s.reconnect_s
+            failing = False
             self.relay.stats.connects[self.name] += 1
-            log.info("hl2ss %s connected to %s", self.name, where)
+            (log.debug if quiet else log.info)("hl2ss %s connected to %s", self.name, where)
             self.connected.set()
+            began = time.monotonic()
+            problem = None
             try:
                 self.session(sock)
             except socket.timeout:
-                if not stop.is_set():
-                    log.warning("hl2ss %s %s: nothing received for %.1f s (headset off the network?); reconnecting", self.name, where, s.read_timeout_s)
+                problem = f"nothing received for {s.read_timeout_s:.1f} s (headset off the network?)"
             except (ConnectionClosed, p.ProtocolError, OSError) as e:
-                if not stop.is_set():
-                    log.warning("hl2ss %s %s: %s; reconnecting", self.name, where, e)
+                problem = str(e)
             finally:
                 self.connected.clear()
                 self.sock = None
@@ -148,9 +150,17 @@ class _Channel:
                     sock.close()
                 except OSError:
                     pass
-            if not stop.is_set():
-                self.relay.stats.disconnects[self.name] += 1
-                stop.wait(s.reconnect_s)
+            if stop.is_set():
+                break
+            lasted = time.monotonic() - began >= STABLE_SESSION_S
+            if problem and (lasted or not quiet):
+                log.warning("hl2ss %s %s: %s; reconnecting", self.name, where, problem)
+            else:
+                log.debug("hl2ss %s %s: %s; reconnecting", self.name, where, problem)
+            quiet = not lasted  # a headset that accepts and drops at once logs once, not every retry
+            delay = s.reconnect_s if lasted else min(delay * 2.0, s.reconnect_max_s)
+            self.relay.stats.disconnects[self.name] += 1
+            stop.wait(delay)
 
     def interrupt(self) -> None:
         sock = self.sock

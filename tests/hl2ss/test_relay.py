@@ -210,6 +210,7 @@ def test_truncated_packet_and_drop_off_reconnect_without_losing_zenoh(fake_hl2ss
     monitor.subscribe(GAZE, got)
     with caplog.at_level(logging.WARNING, logger="bridge.hl2ss.relay"):
         relay = relay_factory(server, relay_side, read_timeout_s=1.0)
+        assert relay.wait_connected(60)  # the mesh process too (a loaded machine starts it slowly)
         assert wait_for(lambda: len(got.on(GAZE)) > 50, 20)
         server.truncate_eet(after_packets=3)
         assert wait_for(lambda: relay.stats.connects["eet"] >= 2, 10)
@@ -217,11 +218,12 @@ def test_truncated_packet_and_drop_off_reconnect_without_losing_zenoh(fake_hl2ss
         assert wait_for(lambda: len(got.on(GAZE)) > n + 50, 10)
         assert "truncated eye-tracker packet" in caplog.text
         server.go_offline(1.0)  # the headset drops off the network
-        assert wait_for(lambda: all(relay.stats.connects[c] >= 2 for c in ("sm", "vi", "umq")) and relay.stats.connects["eet"] >= 3, 15)
+        assert wait_for(lambda: all(relay.stats.connects[c] >= 2 for c in ("sm", "vi", "umq")) and relay.stats.connects["eet"] >= 3, 30)
         n = len(got.on(GAZE))
         assert wait_for(lambda: len(got.on(GAZE)) > n + 50, 10)
     assert relay.transport is relay_side and not relay_side._closed
     assert "reconnecting" in caplog.text
+    assert caplog.text.count("hl2ss umq") <= 3  # one line per outage, not one per retry
     assert wait_for(lambda: server.texts(), 5)  # holograms recreated on the new connection
     ts = [d["t"] for d in got.on(GAZE)]
     assert ts == sorted(ts)  # the stream continued where it stopped, in order
