@@ -136,13 +136,14 @@ class _Channel:
             (log.debug if quiet else log.info)("hl2ss %s connected to %s", self.name, where)
             self.connected.set()
             began = time.monotonic()
-            problem = None
+            problem, bad_data = None, False
             try:
                 self.session(sock)
             except socket.timeout:
                 problem = f"nothing received for {s.read_timeout_s:.1f} s (headset off the network?)"
             except (ConnectionClosed, p.ProtocolError, OSError) as e:
                 problem = str(e)
+                bad_data = isinstance(e, p.ProtocolError) or "truncated" in problem  # always worth a line
             finally:
                 self.connected.clear()
                 self.sock = None
@@ -153,7 +154,7 @@ class _Channel:
             if stop.is_set():
                 break
             lasted = time.monotonic() - began >= STABLE_SESSION_S
-            if problem and (lasted or not quiet):
+            if problem and (lasted or not quiet or bad_data):
                 log.warning("hl2ss %s %s: %s; reconnecting", self.name, where, problem)
             else:
                 log.debug("hl2ss %s %s: %s; reconnecting", self.name, where, problem)
