@@ -50,6 +50,7 @@ from bridge.keys import Keys
 log = logging.getLogger(__name__)
 
 GIL_SWITCH_INTERVAL_S = 0.0005
+UMQ_HEARTBEAT_S = 2.0  # with nothing to draw for this long, the holograms channel sends a no-op
 STABLE_SESSION_S = 2.0  # a session this long counts as working again (back-off and log lines reset)
 INVALID_REASONS = ("eye_tracker", "calibration", "no_pose", "non_finite", "no_hit", "back_face")
 
@@ -439,14 +440,18 @@ class Hl2Relay:
         self._push(sock, place_text(keys))
         with self._view_lock:
             self.view.dirty = True
+        last_push = time.monotonic()
         while not stop.is_set():
             self._view_changed.wait(0.5)
             self._view_changed.clear()
             with self._view_lock:
-                if not self.view.dirty:
-                    continue
-                buf = self.view.render(keys)
-            self._push(sock, buf)
+                buf = self.view.render(keys) if self.view.dirty else None
+            if buf is None and time.monotonic() - last_push >= UMQ_HEARTBEAT_S:
+                buf = p.CommandBuffer()  # a harmless command, so a dropped headset is noticed
+                buf.set_target_mode(p.TARGET_USE_ID)
+            if buf is not None:
+                self._push(sock, buf)
+                last_push = time.monotonic()
 
     def _push(self, sock: socket.socket, buf: p.CommandBuffer) -> list[int]:
         """Send a command buffer and read its results (one u32 a command)."""

@@ -217,8 +217,13 @@ def test_truncated_packet_and_drop_off_reconnect_without_losing_zenoh(fake_hl2ss
         n = len(got.on(GAZE))
         assert wait_for(lambda: len(got.on(GAZE)) > n + 50, 10)
         assert "truncated eye-tracker packet" in caplog.text
+        before = dict(relay.stats.connects)
         server.go_offline(1.0)  # the headset drops off the network
-        assert wait_for(lambda: all(relay.stats.connects[c] >= 2 for c in ("sm", "vi", "umq")) and relay.stats.connects["eet"] >= 3, 30)
+        reconnected = lambda: all(relay.stats.connects[c] > before.get(c, 0) for c in ("eet", "sm", "vi", "umq"))  # noqa: E731
+        try:
+            wait_for(reconnected, 30)
+        except Exception:  # noqa: BLE001 -- say which channel did not come back
+            pytest.fail(f"not every channel reconnected: {dict(relay.stats.connects)}, before the outage {before}")
         n = len(got.on(GAZE))
         assert wait_for(lambda: len(got.on(GAZE)) > n + 50, 10)
     assert relay.transport is relay_side and not relay_side._closed
