@@ -67,7 +67,7 @@ _mavsdk_log = logging.getLogger(__name__ + ".mavsdk")
 
 KEEPALIVE_PERIOD_S = 0.25
 REFUSAL_TEXT_GRACE_S = 0.1
-DISCOVERY_TIMEOUT_S = 3.0  # for MAVSDK to find the gimbal manager / the camera component
+DISCOVERY_TIMEOUT_S = 10.0  # for MAVSDK to find the gimbal manager / the camera component (PX4 SITL: > 3 s after connect)
 # MAV_CMD ids of what the plugins send, to name refusals from the raw COMMAND_ACK
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21

@@ -52,8 +52,10 @@ class FakePX4Config:
     disarm_land_s: float = 2.0  # COM_DISARM_LAND
     disarm_preflight_s: float = 10.0  # COM_DISARM_PRFLT
     gimbal_rate_deg_s: float = 120.0  # slew rate of the simulated gimbal (inf: instant, as PX4 SITL)
-    gimbal_pitch_range_deg: tuple[float, float] = (-90.0, 90.0)
-    gimbal_yaw_range_deg: tuple[float, float] = (-360.0, 360.0)  # what PX4 v1.16 reports (SPEC 12)
+    # MNT_RANGE_PITCH / MNT_RANGE_YAW (gimbal_params.c): PX4's output reaches half of each range,
+    # so the default pitch is -45..45 deg whatever GIMBAL_MANAGER_INFORMATION says (SPEC 12's -90..90)
+    gimbal_range_pitch_deg: float = 90.0
+    gimbal_range_yaw_deg: float = 360.0
     home_lat_deg: float = PX4_SITL_HOME[0]
     home_lon_deg: float = PX4_SITL_HOME[1]
     home_alt_m: float = PX4_SITL_HOME[2]  # AMSL

@@ -19,6 +19,18 @@ GIMBAL_CAPS = (
 )
 
 
+def gimbal_output_deg(pitch_deg: float, yaw_deg: float, range_pitch_deg: float, range_yaw_deg: float) -> tuple[float, float]:
+    """The angles PX4's gimbal output reaches for a commanded (pitch, yaw): a pitch beyond +-90
+    comes over the top (yaw turned 180), yaw wraps to [-180, 180), and each is clamped to half its
+    MNT_RANGE_* (gimbal/output.cpp: +-45 deg of pitch by default). Measured on a SITL: -60 -> -45,
+    -120 -> -45 with yaw -180, yaw 200 -> -160, -350 -> 10."""
+    if pitch_deg < -90.0 or pitch_deg > 90.0:
+        pitch_deg = math.copysign(180.0, pitch_deg) - pitch_deg
+        yaw_deg += 180.0
+    half_p, half_y = range_pitch_deg / 2.0, range_yaw_deg / 2.0
+    return max(-half_p, min(half_p, pitch_deg)), max(-half_y, min(half_y, wrap_deg(yaw_deg)))
+
+
 class Gimbal:
     """Gimbal manager and device (mixin of ``FakePX4``)."""
 
@@ -91,11 +103,7 @@ class Gimbal:
         pitch = self._gimbal_target[0] if not math.isfinite(pitch_deg) else pitch_deg
         lock = bool(flags & (M.GIMBAL_MANAGER_FLAGS_YAW_LOCK | M.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME))
         yaw = self._gimbal_target[1] if not math.isfinite(yaw_deg) else yaw_deg
-        (pmin, pmax), (ymin, ymax) = self.config.gimbal_pitch_range_deg, self.config.gimbal_yaw_range_deg
-        if not pmin <= pitch <= pmax:
-            return DENIED, f"Gimbal: pitch {pitch:.0f} out of range {pmin:.0f}..{pmax:.0f}"
-        if not lock and not ymin <= yaw <= ymax:
-            return DENIED, f"Gimbal: yaw {yaw:.0f} out of range {ymin:.0f}..{ymax:.0f}"
+        # PX4 accepts any angle and its output clamps it (gimbal_output_deg); nothing is refused
         self._gimbal_target = (pitch, yaw)
         self._gimbal_yaw_lock = lock
         return ACCEPTED, ""
@@ -105,7 +113,8 @@ class Gimbal:
             return
         pitch_t, yaw_t = self._gimbal_target
         if self._gimbal_yaw_lock:
-            yaw_t = wrap_deg(yaw_t - self._yaw)
+            yaw_t = yaw_t - self._yaw
+        pitch_t, yaw_t = gimbal_output_deg(pitch_t, yaw_t, self._p("MNT_RANGE_PITCH"), self._p("MNT_RANGE_YAW"))
         rate = self.config.gimbal_rate_deg_s
         self._gimbal_pitch = step_toward(self._gimbal_pitch, pitch_t, rate, dt)
         self._gimbal_yaw = step_toward(self._gimbal_yaw, yaw_t, rate, dt)
@@ -126,8 +135,11 @@ class Gimbal:
         )
 
     def _gimbal_limits_rad(self) -> list[float]:
-        p, y = self.config.gimbal_pitch_range_deg, self.config.gimbal_yaw_range_deg
-        return [0.0, 0.0, math.radians(p[0]), math.radians(p[1]), math.radians(y[0]), math.radians(y[1])]
+        """What PX4 v1.16 puts in the "radian" limit fields: +-MNT_RANGE_PITCH and +-MNT_RANGE_YAW
+        in degrees (input_mavlink.cpp; a SITL reported pitch_min = -90.0), although its output
+        only reaches half of each range."""
+        p, y = self._p("MNT_RANGE_PITCH"), self._p("MNT_RANGE_YAW")
+        return [0.0, 0.0, -p, p, -y, y]
 
     def _gimbal_manager_information(self, now: float) -> Any:
         return self._mav.gimbal_manager_information_encode(self._time_boot_ms(now), GIMBAL_CAPS, GIMBAL_DEVICE_ID, *self._gimbal_limits_rad())

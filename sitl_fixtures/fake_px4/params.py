@@ -79,6 +79,9 @@ class Params:
             # gimbal/gimbal_params.c defaults MNT_MODE_IN -1 (off), MNT_MODE_OUT 0; SPEC 13 set 4 / 0
             "MNT_MODE_IN": (4, i),
             "MNT_MODE_OUT": (0, i),
+            "MNT_RANGE_PITCH": (cfg.gimbal_range_pitch_deg, f),  # 90: the output reaches +-45
+            "MNT_RANGE_ROLL": (90.0, f),
+            "MNT_RANGE_YAW": (cfg.gimbal_range_yaw_deg, f),  # 360: +-180
             # camera_trigger_params.c: TRIG_MODE 0, TRIG_INTERFACE 4; SITL's rcS sets TRIG_INTERFACE 3;
             # SPEC 13 set TRIG_MODE 1 for the trigger camera
             "TRIG_MODE": (1 if cfg.camera == "trigger" else 0, i),

@@ -162,30 +162,42 @@ def test_requests_autopilot_version_and_unknown_message(fake_px4, mav_client):
     assert mode_from_heartbeat(client.heartbeat().custom_mode) == "HOLD"
 
 
-def test_gimbal_v2_on_component_1_and_out_of_range_denied(fake_px4, mav_client):
+def test_gimbal_v2_on_component_1_and_out_of_range_clamped_as_px4(fake_px4, mav_client):
     client = mav_client(fake_px4)
     client.link_up()
     assert client.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION) == M.MAV_RESULT_ACCEPTED
     info = client.wait_message("GIMBAL_MANAGER_INFORMATION")
     assert info.get_srcComponent() == 1
-    assert (math.degrees(info.pitch_min), math.degrees(info.pitch_max)) == pytest.approx((-90, 90))
-    assert (math.degrees(info.yaw_min), math.degrees(info.yaw_max)) == pytest.approx((-360, 360))
+    # PX4 v1.16 fills the radian fields with +-MNT_RANGE_PITCH / +-MNT_RANGE_YAW in degrees
+    assert (info.pitch_min, info.pitch_max, info.yaw_min, info.yaw_max) == (-90.0, 90.0, -360.0, 360.0)
     assert client.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GIMBAL_DEVICE_INFORMATION) == M.MAV_RESULT_ACCEPTED
     client.wait_message("GIMBAL_DEVICE_INFORMATION")
     assert client.command(M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, -2, -2, -1, -1, 0, 0, 0) == M.MAV_RESULT_ACCEPTED
     status = client.wait_message("GIMBAL_MANAGER_STATUS", lambda m: m.primary_control_sysid == 245, since=client.mark())
     assert status.primary_control_compid == 191
     start = client.mark()
-    assert client.command(M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -120, 0, math.nan, math.nan, 0, 0, 0) == M.MAV_RESULT_DENIED
-    assert wait_for(lambda: any("out of range" in t for t in client.statustexts(start)))
     assert client.command(M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -60, 30, math.nan, math.nan, 0, 0, 0) == M.MAV_RESULT_ACCEPTED
-    att = client.wait_message("GIMBAL_DEVICE_ATTITUDE_STATUS", lambda m: abs(quat_pitch_deg(m.q) + 60) < 0.1, 3, start)
-    assert att.flags & M.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
-    # the message form, no ACK: out of range is ignored
-    client.do(lambda mav: mav.gimbal_manager_set_pitchyaw_send(1, 1, 0, 0, math.radians(100), 0, math.nan, math.nan))
-    client.do(lambda mav: mav.gimbal_manager_set_pitchyaw_send(1, 1, 0, 0, math.radians(-10), math.radians(-5), math.nan, math.nan))
-    wait_for(lambda: abs(fake_px4.state().gimbal_pitch_deg + 10) < 0.01, 3, "gimbal at -10")
-    assert abs(fake_px4.state().gimbal_yaw_deg + 5) < 0.01
+    att = client.wait_message("GIMBAL_DEVICE_ATTITUDE_STATUS", lambda m: abs(quat_pitch_deg(m.q) + 45) < 0.1, 3, start)
+    assert att.flags & M.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME  # -60 reaches only -45 (MNT_RANGE_PITCH 90)
+    wait_for(lambda: abs(fake_px4.state().gimbal_yaw_deg - 30) < 0.01, 3, "gimbal yaw 30")
+    assert client.command(M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -120, 0, math.nan, math.nan, 0, 0, 0) == M.MAV_RESULT_ACCEPTED
+    wait_for(lambda: abs(abs(fake_px4.state().gimbal_yaw_deg) - 180) < 0.01, 5, "over the top")
+    assert fake_px4.state().gimbal_pitch_deg == -45  # as a SITL did: -120 -> pitch -45, yaw -180
+    # the message form, no ACK
+    client.do(lambda mav: mav.gimbal_manager_set_pitchyaw_send(1, 1, 0, 0, math.radians(-10), math.radians(200), math.nan, math.nan))
+    wait_for(lambda: abs(fake_px4.state().gimbal_pitch_deg + 10) < 0.01 and abs(fake_px4.state().gimbal_yaw_deg + 160) < 0.01,
+             5, "gimbal at -10, yaw 200 wrapped to -160")
+
+
+def test_gimbal_output_clamps_and_wraps_as_px4s():
+    from sitl_fixtures.fake_px4.gimbal import gimbal_output_deg
+
+    # hand-computed against the SITL's answers (MNT_RANGE_PITCH 90, MNT_RANGE_YAW 360)
+    assert gimbal_output_deg(-60, 0, 90, 360) == (-45, 0)
+    assert gimbal_output_deg(-120, 0, 90, 360) == (-45, -180)  # over the top: pitch -60, yaw +180
+    assert gimbal_output_deg(-30, 200, 90, 360) == (-30, -160)
+    assert gimbal_output_deg(-30, -350, 90, 360) == (-30, 10)
+    assert gimbal_output_deg(-60, 0, 180, 360) == (-60, 0)  # MNT_RANGE_PITCH 180 reaches +-90
 
 
 def test_stuck_gimbal_never_reaches_its_target(fake_px4, mav_client):

@@ -237,7 +237,7 @@ def test_denied_arm_is_a_clear_failure_without_flight(rig_factory, adapter):
     assert "arm refused: DENIED" in rig.mission.status()["reason"]
     time.sleep(0.5)
     state = rig.px4.state()
-    assert not state.armed and state.landed and state.position_ned_m[2] == 0.0
+    assert not state.armed and state.landed and state.position_ned_m[2] == state.home_ned_m[2]  # on the ground at home
     assert not rig.px4.record.commands(M.MAV_CMD_NAV_TAKEOFF) and not offboard_requests(rig.px4)
     assert not rig.px4.record.messages("SET_POSITION_TARGET_LOCAL_NED", "in")
 

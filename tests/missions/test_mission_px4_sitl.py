@@ -1,8 +1,12 @@
-"""The three-target mission against a real PX4 v1.16 SITL (SIH quadrotor), both adapters.
+"""Against a real PX4 v1.16 SITL (SIH quadrotor), both adapters: the three-target mission, the
+trigger camera's geotag, a gimbal pitch sweep, and the parameter and fence protocols.
 
 Skipped unless ``PX4_SITL_URL`` names the SITL's offboard MAVLink endpoint, e.g.
 ``udpin://127.0.0.1:14540``. How to start PX4 for it: docs/missions.md. The checks come from
-what the vehicle reported back (the pose at each capture), as there is no wire record here.
+what the vehicle reported back (PX4's LOCAL_POSITION_NED, its gimbal attitude and geotags), as
+there is no wire record here. One SITL serves one client at a time (SPEC 13: two flights on
+14540 at once leave one without heartbeats), so every test is in one xdist group and pyproject's
+``--dist loadgroup`` runs them one after another on one worker, even under ``-n 3``.
 """
 
 from __future__ import annotations
@@ -22,40 +26,146 @@ from .test_mission_integration import ADAPTERS, ENVELOPE, REGISTRATION, THREE, p
 
 pytestmark = [
     pytest.mark.px4_sitl,
+    pytest.mark.xdist_group("px4_sitl"),
     pytest.mark.skipif(not os.environ.get("PX4_SITL_URL"), reason="PX4_SITL_URL not set (no PX4 SITL to fly)"),
 ]
+
+# SPEC 13: SIH's position estimate wanders 0.2-0.36 m around a held setpoint, at times 0.3-0.7 m.
+# A photo is taken once the mission's windowed settle check passes (mean error within pos_tol_m
+# over dwell_s), but the instant of the photo can sit anywhere in that wander: 0.75 m is above the
+# largest excursion measured, and unrelated to pos_tol_m.
+CAPTURE_TOL_M = 0.75
+YAW_TOL_DEG = 3.0  # measured: within 0.75 deg
+GIMBAL_TOL_DEG = 1.0  # measured: within 0.03 deg (PX4's manager reports the commanded angle)
+# PX4's output reaches half of MNT_RANGE_PITCH (90 by default): -45..45 deg, whatever
+# GIMBAL_MANAGER_INFORMATION says. The sweep covers that range; beyond it PX4 clamps (next test).
+GIMBAL_SWEEP_DEG = (-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0)
+
+
+def vehicle_for(adapter: str, **fields):
+    fields.setdefault("camera", "trigger")
+    return make_vehicle(VehicleConfig(url=os.environ["PX4_SITL_URL"], **fields), adapter)
+
+
+@pytest.fixture
+def connected(request):
+    """``connected(adapter)`` -> a vehicle connected to the SITL, landed and closed at teardown."""
+    made = []
+
+    def make(adapter: str, **fields):
+        vehicle = vehicle_for(adapter, **fields)
+        made.append(vehicle)
+        assert vehicle.connect(30.0), "no heartbeat from the SITL"
+        return vehicle
+
+    yield make
+    for vehicle in made:
+        _land(vehicle)
+        vehicle.close()
 
 
 @pytest.mark.parametrize("adapter", ADAPTERS)
 def test_three_target_mission_on_px4_sitl(adapter, tmp_path):
-    vehicle = make_vehicle(VehicleConfig(url=os.environ["PX4_SITL_URL"], camera="trigger"), adapter)
+    vehicle = vehicle_for(adapter)
     events: list[MissionEvent] = []
     config = MissionConfig(journal_path=str(tmp_path / "journal.sqlite3"), transit_altitude_m=4.0,
                            approach_distance_m=1.0, connect_timeout_s=30.0, takeoff_timeout_s=60.0)
     journal = Journal(config.journal_path)
     mission = Mission(vehicle, config, REGISTRATION, SafetyEnvelope(ENVELOPE), journal, events.append)
+    started = time.monotonic()
     try:
         for target in THREE:
             assert mission.submit(target).accepted
         mission.start()
-        deadline = time.monotonic() + 240.0
+        deadline = time.monotonic() + 300.0
         while mission.status()["counts"]["done"] < 3:
             assert mission.state != "FAILED", mission.status()
             assert time.monotonic() < deadline, f"timed out: {mission.status()}"
             time.sleep(0.1)
+        elapsed_s = time.monotonic() - started
         captures = [e.data for e in events if e.kind == "capture"]
         assert [c["target_id"] for c in captures] == [t.target_id for t in THREE]
         for capture, target in zip(captures, THREE):
             vt = planned(target)
-            pose = capture["pose"]
-            assert math.dist(pose["position_ned_m"], vt.position_ned_m) <= 0.2
-            assert abs(wrap_deg(pose["yaw_deg"] - vt.heading_deg)) <= 3.0
-            assert abs(pose["gimbal_pitch_deg"] - vt.gimbal_pitch_deg) <= 3.0
+            pose = capture["pose"]  # PX4's own LOCAL_POSITION_NED, yaw and gimbal attitude at the photo
+            error_m = math.dist(pose["position_ned_m"], vt.position_ned_m)
+            yaw_err = abs(wrap_deg(pose["yaw_deg"] - vt.heading_deg))
+            pitch_err = abs(pose["gimbal_pitch_deg"] - vt.gimbal_pitch_deg)
+            print(f"px4_sitl {adapter} {target.target_id}: position error {error_m:.3f} m, yaw {yaw_err:.2f} deg, "
+                  f"gimbal pitch {pitch_err:.3f} deg, tries {capture['tries']}")
+            assert error_m <= CAPTURE_TOL_M, f"{target.target_id}: {error_m:.3f} m from the planned position"
+            assert yaw_err <= YAW_TOL_DEG
+            assert pitch_err <= GIMBAL_TOL_DEG
+        print(f"px4_sitl {adapter}: three targets in {elapsed_s:.1f} s")
     finally:
         mission.stop(hold=True)
         _land(vehicle)
         vehicle.close()
         journal.close()
+
+
+@pytest.mark.parametrize("adapter", ADAPTERS)
+@pytest.mark.parametrize("camera", ["trigger", "mavlink"])
+def test_capture_on_the_ground_is_geotagged_where_px4_says_it_is(connected, adapter, camera):
+    if camera == "mavlink":
+        pytest.skip("PX4 v1.16 has no MAVLink camera component by default (SPEC 12): MAV_CMD_IMAGE_START_CAPTURE "
+                    "is unsupported; the MAVLink camera kind is covered against the fake")
+    vehicle = connected(adapter, camera=camera)
+    assert _wait(lambda: vehicle.state().position_valid and vehicle.state().home_ned_m is not None, 10.0)
+    result = vehicle.capture_photo(5.0)
+    assert result.success, result
+    local = vehicle.state().position_ned_m
+    assert result.position_ned_m is not None
+    # the geotag is PX4's global estimate, converted back through home: it is where LOCAL_POSITION_NED is
+    print(f"px4_sitl {adapter} geotag vs LOCAL_POSITION_NED: {math.dist(result.position_ned_m, local):.3f} m")
+    assert math.dist(result.position_ned_m, local) < CAPTURE_TOL_M
+
+
+@pytest.mark.parametrize("adapter", ADAPTERS)
+def test_gimbal_pitch_sweep_reported_back(connected, adapter):
+    vehicle = connected(adapter)
+    errors = []
+    for pitch in GIMBAL_SWEEP_DEG:
+        result = vehicle.set_gimbal(pitch, 0.0)
+        assert result.accepted, result
+        assert _wait(lambda p=pitch: abs(vehicle.state().gimbal_pitch_deg - p) <= GIMBAL_TOL_DEG, 5.0), \
+            f"gimbal at {vehicle.state().gimbal_pitch_deg} for {pitch}"
+        errors.append(abs(vehicle.state().gimbal_pitch_deg - pitch))
+    print(f"px4_sitl {adapter} gimbal sweep {GIMBAL_SWEEP_DEG}: max error {max(errors):.3f} deg")
+    beyond = vehicle.set_gimbal(-60.0, 0.0)
+    assert beyond.accepted, beyond  # accepted, not refused ...
+    assert _wait(lambda: abs(vehicle.state().gimbal_pitch_deg + 45.0) <= GIMBAL_TOL_DEG, 5.0)  # ... and clamped
+    vehicle.set_gimbal(0.0, 0.0)
+
+
+@pytest.mark.parametrize("adapter", ADAPTERS)
+def test_params_read_set_read_back_and_fence_upload(connected, adapter):
+    vehicle = connected(adapter)
+    descend = vehicle.get_param("RTL_DESCEND_ALT")
+    assert descend is not None and descend > 0  # REAL32 (10 m for a multicopter)
+    result = vehicle.set_param("RTL_DESCEND_ALT", descend + 0.5)
+    assert result.accepted, result
+    assert vehicle.get_param("RTL_DESCEND_ALT") == descend + 0.5
+    assert vehicle.set_param("RTL_DESCEND_ALT", descend).accepted
+    action = vehicle.get_param("GF_ACTION")  # INT32, bytewise on the wire
+    assert action is not None and action == int(action) and 0 <= action <= 5
+    assert vehicle.set_param("GF_ACTION", action).accepted
+    print(f"px4_sitl {adapter} params: RTL_RETURN_ALT {vehicle.get_param('RTL_RETURN_ALT')}, "
+          f"RTL_DESCEND_ALT {descend}, GF_ACTION {action}")
+    assert _wait(lambda: vehicle.state().home_ned_m is not None, 10.0)
+    hx, hy, _ = vehicle.state().home_ned_m
+    square = [(hx + 40, hy + 40), (hx + 40, hy - 40), (hx - 40, hy - 40), (hx - 40, hy + 40)]  # well outside every flight
+    result = vehicle.upload_geofence(square)
+    assert result.accepted, result
+
+
+def _wait(predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
 
 
 def _land(vehicle, timeout_s: float = 90.0) -> None:
