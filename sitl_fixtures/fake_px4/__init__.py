@@ -29,9 +29,10 @@ Reproduced from PX4:
 - Offboard: SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED (and BODY_NED velocities),
   honouring the type mask per axis (position, else velocity) and yaw / yaw rate; NaN fields count
   as ignored. When setpoints stop for COM_OF_LOSS_T while armed in OFFBOARD, the failsafe of
-  COM_OBL_RC_ACT engages (Hold by default; Land, RTL) until the user selects a mode.
+  COM_OBL_RC_ACT engages (Position mode by default, which without RC is Hold; Land, RTL) until
+  the user selects a mode.
 - Takeoff (NAV_TAKEOFF, param7 AMSL or NaN for MIS_TAKEOFF_ALT) climbs at MPC_TKO_SPEED, then HOLD;
-  LAND descends at MPC_LAND_SPEED; RTL climbs to RTL_RETURN_ALT, returns, lands. Auto-disarm
+  LAND descends as PX4's auto-land; RTL climbs to PX4's return height, returns, lands. Auto-disarm
   COM_DISARM_LAND after landing and COM_DISARM_PRFLT when armed without taking off. Disarm in the
   air refused unless forced (21196).
 - Vehicle model: position and yaw track the target with speed and acceleration limits (a stopping
@@ -39,12 +40,12 @@ Reproduced from PX4:
   BAT_LOW_THR warning and arming refused below BAT_CRIT_THR. Telemetry at PX4-like rates:
   LOCAL_POSITION_NED 30 Hz, ATTITUDE 30 Hz, ATTITUDE_QUATERNION 10 Hz, GLOBAL_POSITION_INT 10 Hz,
   GPS_RAW_INT 2 Hz, SYS_STATUS 1 Hz (sensor and PREARM_CHECK bits MAVSDK's health uses),
-  BATTERY_STATUS 1 Hz, EXTENDED_SYS_STATE 2 Hz, HOME_POSITION 1 Hz.
+  BATTERY_STATUS 1 Hz, EXTENDED_SYS_STATE 2 Hz, HOME_POSITION 0.5 Hz.
 - Gimbal protocol v2 with the manager on component 1 (MNT_MODE_IN=4): GIMBAL_MANAGER_INFORMATION
   and GIMBAL_DEVICE_INFORMATION on request (pitch -90..90, yaw -360..360 by default),
   GIMBAL_MANAGER_STATUS 5 Hz, GIMBAL_DEVICE_ATTITUDE_STATUS 20 Hz (yaw in vehicle frame),
   MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, GIMBAL_MANAGER_SET_PITCHYAW
-  and _SET_ATTITUDE; out-of-range angles DENIED with a STATUSTEXT.
+  and _SET_ATTITUDE; any angle accepted, the output clamped as PX4's.
 - Camera, either kind (SPEC 12): ``camera="trigger"`` - MAV_CMD_DO_DIGICAM_CONTROL param5=1 gives
   CAMERA_TRIGGER and a geotagged CAMERA_IMAGE_CAPTURED from component 1 (TRIG_INTERFACE=3), and
   MAV_CMD_IMAGE_START_CAPTURE to the autopilot is UNSUPPORTED; ``camera="mavlink"`` - a camera
@@ -56,15 +57,22 @@ Reproduced from PX4:
   accepted (the rest are recorded with ``accepted=False``, counted, and one STATUSTEXT says so);
   everything sent is signed.
 
+- Home off the EKF origin (``home_ned_m``, HOME_POSITION x/y/z, GPS_GLOBAL_ORIGIN once after
+  boot), heights above home; a seeded hover wander of the reported estimate (``hover_wander_m``);
+  PX4 v1.16's parameter defaults for a SIH multicopter (RTL_*, GF_*, NAV_ACC_RAD, MNT_*, TRIG_*),
+  Return mode with PX4's cone and heights; the geofence by the mission protocol with GF_ACTION on
+  a breach; empty mission and rally lists; the gimbal output clamped to MNT_RANGE_*/2.
+  docs/fake-autopilot.md has the details.
+
 Not reproduced: attitude dynamics (roll and pitch stay 0), estimator start-up and GPS lock
-(position is valid from boot), missions, geofence, RC, manual modes that fly, wind, the
+(position is valid from boot), missions, exclusion fences, RC, manual modes that fly, wind, the
 COM_FAIL_ACT_T delay before non-Hold failsafe actions, battery failsafe actions, the events
 interface (PX4 reports many arming failures only as events), MAVLink forwarding, the
 mavlink-shell/FTP/component metadata, setpoints other than SET_POSITION_TARGET_LOCAL_NED,
 PX4's exact STATUSTEXT wording. OFFBOARD is entered only with setpoints arriving faster than
 2 Hz (the documented contract; PX4 itself accepts one fresh setpoint). The gimbal slews at
 ``gimbal_rate_deg_s`` (PX4 SITL without a gimbal device reports the commanded angle at once; set
-it to ``math.inf`` for that). RTL_RETURN_ALT defaults to 10 m (PX4: 60 m) so tests stay quick.
+it to ``math.inf`` for that).
 
 Extras for tests: ``record`` (every message that crossed the wire, commands with their results,
 captures), ``faults`` (packet loss, latency, link cuts, reboot, injected command results, a stuck

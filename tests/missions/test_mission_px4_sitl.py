@@ -77,7 +77,7 @@ def test_three_target_mission_on_px4_sitl(adapter, tmp_path):
         for target in THREE:
             assert mission.submit(target).accepted
         mission.start()
-        deadline = time.monotonic() + 300.0
+        deadline = time.monotonic() + 240.0  # before pytest-timeout (300 s), so the status is shown
         while mission.status()["counts"]["done"] < 3:
             assert mission.state != "FAILED", mission.status()
             assert time.monotonic() < deadline, f"timed out: {mission.status()}"
@@ -168,6 +168,13 @@ def _wait(predicate, timeout_s: float) -> bool:
     return True
 
 
+def _return_home(vehicle, timeout_s: float = 90.0) -> None:
+    """RTL and wait until landed and disarmed (near home PX4's cone keeps the return low)."""
+    if vehicle.state().armed and vehicle.return_to_launch().accepted:
+        _wait(lambda: not vehicle.state().armed, timeout_s)
+    _land(vehicle, timeout_s)
+
+
 def _land(vehicle, timeout_s: float = 90.0) -> None:
     """Leave the SITL on the ground and disarmed for the next test."""
     state = vehicle.state()
@@ -177,3 +184,31 @@ def _land(vehicle, timeout_s: float = 90.0) -> None:
     deadline = time.monotonic() + timeout_s
     while vehicle.state().armed and time.monotonic() < deadline:
         time.sleep(0.2)
+
+
+def test_geofence_breach_makes_px4_hold(connected):
+    """The fence the adapter uploads is the one PX4 enforces: flying out of it, PX4 takes GF_ACTION
+    (Hold by default), as the fake models it."""
+    vehicle = connected("pymavlink")
+    assert _wait(lambda: vehicle.state().home_ned_m is not None and vehicle.state().position_valid, 20.0)
+    hx, hy, hz = vehicle.state().home_ned_m
+    assert vehicle.get_param("GF_ACTION") == 2.0
+    small = [(hx + 6, hy + 6), (hx + 6, hy - 6), (hx - 6, hy - 6), (hx - 6, hy + 6)]
+    assert vehicle.upload_geofence(small).accepted
+    try:
+        assert vehicle.arm().accepted
+        assert vehicle.takeoff(3.0).accepted
+        assert _wait(lambda: vehicle.state().flight_mode == "HOLD" and hz - vehicle.state().position_ned_m[2] > 2.5, 40.0)
+        vehicle.set_position_setpoint((hx + 12.0, hy, hz - 3.0), 0.0)  # through the north edge at +6 m
+        assert vehicle.start_offboard().accepted
+        assert _wait(lambda: vehicle.state().flight_mode != "OFFBOARD", 20.0), "PX4 did not react to the breach"
+        state = vehicle.state()
+        print(f"px4_sitl breach: mode {state.flight_mode} at north {state.position_ned_m[0] - hx:.2f} m from home")
+        # Hold stops where it can after the breach: past the edge, short of the setpoint (10.3 m
+        # north of home was seen with PX4's 12 m/s speed limit)
+        assert state.flight_mode == "HOLD" and 6.0 < state.position_ned_m[0] - hx < 11.5
+    finally:
+        vehicle.stop_setpoints()
+        _return_home(vehicle)  # PX4 sets home where it is armed: leave the vehicle at this home
+        wide = [(hx + 40, hy + 40), (hx + 40, hy - 40), (hx - 40, hy - 40), (hx - 40, hy + 40)]
+        vehicle.upload_geofence(wide)  # leave a fence no other test reaches
