@@ -32,3 +32,12 @@ def test_fake_autopilot_command_answers_and_stops_on_sigterm():
         _, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
     assert "MAV_CMD_COMPONENT_ARM_DISARM" in err and "MAV_RESULT_ACCEPTED" in err
+
+
+def test_fake_autopilot_bad_home_is_one_line_and_exit_2():
+    """Issue 13: ``--home 1,2`` was a traceback."""
+    for home in ("1,2", "91,0,0", "a,b,c", "0,0,nan"):
+        proc = subprocess.run([sys.executable, "-m", "bridge.cli", "fake-autopilot", "--home", home],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.count("\n") == 1 and "--home" in proc.stderr and "Traceback" not in proc.stderr
