@@ -410,6 +410,7 @@ class AdapterTelemetry:
     origin_ref: GeoReference | None = None  # GPS_GLOBAL_ORIGIN: the local frame's own origin
     home_ref: GeoReference | None = None  # HOME_POSITION, with home's local coordinates
     offboard_flight: bool = False  # OFFBOARD was seen while armed since the last arm
+    global_position: tuple[float, float, float, float] | None = None  # VehicleState.global_position
 
     def forget_boot(self) -> None:
         """Drop what belonged to the autopilot's previous boot (after a reboot is detected)."""
@@ -443,6 +444,7 @@ def vehicle_state(tm: AdapterTelemetry, now_s: float, link_timeout_s: float, boo
         gimbal_yaw_deg=tm.gimbal_yaw_deg,
         boot_count=boot_count,
         home_ned_m=None if tm.home_ref is None else tm.home_ref.ned_m,
+        global_position=tm.global_position,
     )
 
 
