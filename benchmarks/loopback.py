@@ -86,10 +86,12 @@ def bridge_config(port: int, autopilot_url: str | None, journal: str, max_sample
     """A bridge config on ``tcp/127.0.0.1:port``: the demo's, so the field gates are on
     (operator confirmation, the 2 m inspector keep-out), with no rate limit to speak of and,
     with an autopilot URL, one drone set up as the demo's (registration, envelope)."""
-    from bridge.config import RuntimeSettings
+    from bridge.config import HeadsetSettings, RuntimeSettings
     from bridge.demo import demo_config
 
     cfg = demo_config(port, autopilot_url or "udpin://127.0.0.1:9", "pymavlink", journal, 1.0)
+    # the bridge runs listed headsets only: the fleets' ids (the demo's headset stays listed)
+    cfg = replace(cfg, headsets=cfg.headsets + tuple(HeadsetSettings(headset_id(i)) for i in range(MAX_FLEET)))
     runtime = replace(cfg.runtime, max_samples_per_s=max_samples_per_s, burst_samples=int(max_samples_per_s),
                       queue_payloads=max(cfg.runtime.queue_payloads, 4096))
     assert isinstance(runtime, RuntimeSettings)
@@ -276,6 +278,9 @@ class HeadsetFleet:
                     self.put_times[(h, s.t_s)] = now
                 transport.put(key, payload)
         return count * self.n
+
+
+MAX_FLEET = 1000  # headsets a benchmark bridge lists
 
 
 def headset_id(i: int) -> str:

@@ -2,7 +2,7 @@
 
 An accelerated long session: the demo inspection again and again (a new headset id and seed
 each time, published at 60x real time) until at least an hour of gaze stream time has passed,
-two drones on two fake PX4s, auto confirmation, and random faults injected through the fakes'
+two drones on two fake PX4s, operator confirmation and the inspector keep-out on, and random faults injected through the fakes'
 faults API all along: MAVLink packet loss, latency, link cuts and autopilot reboots (and a
 battery swap now and then). An operator bot sends ``resume`` whenever a mission waits for one.
 
@@ -84,7 +84,9 @@ def test_faults_soak(tmp_path, peers):
     # RSS growth; the bridge's memory is what is measured.
     fakes = [FakePX4(FakePX4Config(listen="udp://127.0.0.1:0", seed=i, record_size=2000, **rig.FAST_FAKE)).start() for i in range(2)]
     port = free_port()
-    base = rig.config(port, fakes[0].mavsdk_url, str(tmp_path / "d1.sqlite3"), confirmation="auto",
+    # the field defaults: operator confirmation (each simulated inspector confirms its placed MR
+    # drones on its command key) and the demo's 2 m keep-out, the inspector 3.5 m from the wall
+    base = rig.config(port, fakes[0].mavsdk_url, str(tmp_path / "d1.sqlite3"),
                       dwell_s=0.2, settle_timeout_s=20.0, link_loss_pause_s=0.5)  # fmt: skip
     d1 = replace(base.drones[0], envelope=replace(base.drones[0].envelope, max_speed_m_s=5.0))
     d2 = replace(d1, id="d2", url=fakes[1].mavsdk_url, journal=str(tmp_path / "d2.sqlite3"),
@@ -107,6 +109,7 @@ def test_faults_soak(tmp_path, peers):
         op = rig.Operator(peers(connect_ports=[port]), headset_id="hl-00")
         op_d2 = rig.Operator(op.t, headset_id="hl-01")
         time.sleep(1.0)
+        faults_from = time.monotonic()
         for inj in injectors:
             inj.start()
 
@@ -154,13 +157,14 @@ def test_faults_soak(tmp_path, peers):
         while not drained():
             assert time.monotonic() < deadline, {d: l.mission.status() for d, l in runtime.drones.items()}
             time.sleep(1.0)
+        faults_until = time.monotonic()
     finally:
         stop.set()
         runtime.stop()
         for px4 in fakes:
             px4.stop()
 
-    # Every defect: a capture, or a target with a clear failure and its event.
+    # Every defect photographed, one capture per target, and the fakes took every photo.
     states: dict[str, int] = {}
     captured = 0
     for did, px4 in zip(("d1", "d2"), fakes):
@@ -189,11 +193,12 @@ def test_faults_soak(tmp_path, peers):
         f"\nsoak: {sessions} sessions, stream {stream_s:.0f} s ({stream_s / 3600:.2f} h), {int(samples)} samples, "
         f"wall {wall:.0f} s (gaze {gaze_done - started:.0f} s)"
         f"\n  defects {len(defects())}; targets by state {states}; captures {captured}"
-        f"\n  faults injected {faults} (total {sum(faults.values())}); operator resumes {resumes}"
+        f"\n  faults injected {faults} (total {sum(faults.values())}) over {faults_until - faults_from:.0f} s of wall time "
+        f"(the missions' exposure; the gaze ran at {SPEED:g}x real time); operator resumes {resumes}"
         f"\n  RSS MiB: first {rss[0][1] / 2**20:.0f}, after gaze {mid[0] / 2**20:.0f}, max {max(b for _, b in rss) / 2**20:.0f}, "
         f"last {rss[-1][1] / 2**20:.0f} ({len(rss)} samples)"
     )  # fmt: skip
     assert stream_s >= STREAM_S_TARGET
     assert sum(faults.values()) >= 10 and faults.get("reboot")
-    assert captured >= 0.8 * len(defects())
+    assert captured == len(defects()) and states == {"done": captured}, states
     assert mid[-1] - mid[0] < 32 * 2**20, "memory grew while the missions drained"
