@@ -193,15 +193,18 @@ def test_run_command_records_to_mcap(tmp_path):
             log_lines.append(line)
 
     threading.Thread(target=drain, daemon=True).start()
-    headset = open_session(loopback_settings(connect_ports=[port]))
+    headset = None
     try:
+        # connect only once the bridge listens: a loaded machine starts it slowly
         wait_for(lambda: any("bridge running" in line for line in log_lines), what="the bridge to start")
+        headset = open_session(loopback_settings(connect_ports=[port]))
         wait_until_bridge_hears(headset, "gazeinspect")
         payloads = publish_gaze(headset, "gazeinspect", [to_openxr(s) for s in samples])
         wait_for(lambda: headset_status(headset, "gazeinspect").get("pipeline", {}).get("samples") == len(samples),
                  timeout_s=60.0, what="the bridge to process every sample")  # fmt: skip
     finally:
-        headset.close()
+        if headset is not None:
+            headset.close()
         bridge.send_signal(signal.SIGINT)
         assert bridge.wait(timeout=20) == 0
     info = recording_info(path)
