@@ -82,6 +82,22 @@ _STOP = object()
 # --------------------------------------------------------------------------- functional core
 
 
+def pipeline_config_for(cfg: BridgeConfig, drone_id: str | None) -> Any:
+    """The pipeline config of a headset flying with ``drone_id``: its viewpoints keep out of the
+    drone's own inspector keep-out ([drones.envelope]), so the two are one setting."""
+    from missions.config import EnvelopeConfig
+    from pipeline import PipelineConfig
+
+    base = cfg.pipeline or PipelineConfig()
+    drone = next((d for d in cfg.drones if d.id == drone_id), None)
+    if drone is None:
+        return base
+    envelope = drone.envelope or EnvelopeConfig()
+    viewpoint = replace(base.viewpoint, keepout_radius_m=envelope.inspector_keepout_m,
+                        keepout_above_eyes_m=envelope.inspector_keepout_above_eyes_m)
+    return replace(base, viewpoint=viewpoint)
+
+
 class TokenBucket:
     """Samples per second with a burst allowance; time is passed in, so it is pure to test."""
 
@@ -390,7 +406,7 @@ class HeadsetWorker:
         self.listed = cfg.listed(headset_id)  # in [[headsets]]: never expires
         link = runtime.drones.get(self.drone_id) if self.drone_id else None
         first_defect_id = link.journal.next_defect_id(headset_id) if link else 0
-        self.pipeline = Pipeline(cfg.pipeline, frame=self.frame, first_defect_id=first_defect_id)
+        self.pipeline = Pipeline(pipeline_config_for(cfg, self.drone_id), frame=self.frame, first_defect_id=first_defect_id)
         self.counters = HeadsetCounters()
         self.first_seen_unix = time.time()
         self.last_seen_s = now_s

@@ -221,3 +221,17 @@ def test_command_replies_operator_policy(bridge_factory, loopback, demo_samples)
     r = send({"v": 1, "id": "c4", "command": "pause"})
     assert r["status"] == "refused" and "no drone" in r["reason"]
     assert pending[0] not in runtime.status()["headsets"]["hl2-1"]["pending_confirmation"]
+
+
+def test_the_pipelines_viewpoint_keepout_is_the_drones_envelope():
+    from dataclasses import replace
+
+    from bridge.config import BridgeConfig, DroneSettings
+    from bridge.runtime import pipeline_config_for
+    from missions.config import EnvelopeConfig
+
+    drone = DroneSettings("d1", envelope=EnvelopeConfig(inspector_keepout_m=3.5, inspector_keepout_above_eyes_m=0.7))
+    cfg = replace(BridgeConfig(source="<test>"), drones=(drone,))
+    view = pipeline_config_for(cfg, "d1").viewpoint
+    assert (view.keepout_radius_m, view.keepout_above_eyes_m) == (3.5, 0.7)
+    assert pipeline_config_for(cfg, None).viewpoint.keepout_radius_m == 2.0  # no drone: the pipeline's own
