@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "bridge.commands.run",
     "bridge.commands.replay",
     "bridge.commands.monitor",
+    "bridge.commands.operator",
     "bridge.commands.headset_sim",
     "bridge.commands.hl2_relay",
     "bridge.commands.fake_autopilot",
