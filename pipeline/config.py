@@ -18,16 +18,23 @@ from typing import Any, Literal, Mapping, TypeVar
 from pipeline.types import CameraModel
 
 MslUnit = Literal["m", "deg"]
+FixationMethod = Literal["idt", "ivt"]
 T = TypeVar("T")
 
 
 @dataclass(frozen=True, slots=True)
 class FixationConfig:
-    """3D I-DT (SPEC section 4)."""
+    """Fixation detection: the paper's 3D I-DT (SPEC section 4, ``method = "idt"``) or a velocity
+    threshold on the 3D gaze direction (``"ivt"``, docs/pipeline.md)."""
 
-    diameter_deg: float = 2.86  # sphere diameter as visual angle at the mean eye distance
+    method: FixationMethod = "idt"
+    diameter_deg: float = 2.86  # sphere diameter as visual angle at the mean eye distance (ivt: the merge sphere)
     min_samples: int = 8  # at 60 Hz: 8 samples = 133 ms
     max_gap_s: float = 0.1  # not in the paper: a longer hole (or invalid stretch) ends a candidate
+    # ivt only (not in the paper; chosen on hand-coded data, docs/pipeline.md):
+    velocity_deg_s: float = 30.0  # a sample is slow below this angular speed (central difference)
+    ivt_min_samples: int = 5  # at 60 Hz: 83 ms
+    merge_gap_s: float = 0.06  # a slow run this soon after a fixation, inside its sphere, continues it
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,6 +214,8 @@ def _check(c: PipelineConfig) -> None:
         "sample_rate_hz": c.sample_rate_hz,
         "fixation.diameter_deg": c.fixation.diameter_deg,
         "fixation.max_gap_s": c.fixation.max_gap_s,
+        "fixation.velocity_deg_s": c.fixation.velocity_deg_s,
+        "fixation.merge_gap_s": c.fixation.merge_gap_s,
         "attention.window_s": c.attention.window_s,
         "attention.update_rate_hz": c.attention.update_rate_hz,
         "collection.max_collection_s": c.collection.max_collection_s,
@@ -240,6 +249,13 @@ def _check(c: PipelineConfig) -> None:
         raise ValueError(f"fixation.diameter_deg must be below 180, got {c.fixation.diameter_deg!r}")
     if c.fixation.min_samples < 1:
         raise ValueError(f"fixation.min_samples must be >= 1, got {c.fixation.min_samples!r}")
+    if c.fixation.ivt_min_samples < 2:
+        raise ValueError(f"fixation.ivt_min_samples must be >= 2, got {c.fixation.ivt_min_samples!r}")
+    if c.fixation.merge_gap_s > c.fixation.max_gap_s:
+        raise ValueError(f"fixation.merge_gap_s ({c.fixation.merge_gap_s!r}) must not exceed fixation.max_gap_s "
+                         f"({c.fixation.max_gap_s!r})")
+    if c.fixation.method not in ("idt", "ivt"):
+        raise ValueError(f"fixation.method must be 'idt' or 'ivt', got {c.fixation.method!r}")
     if c.collection.history < 1:
         raise ValueError(f"collection.history must be >= 1, got {c.collection.history!r}")
     if c.camera.hfov_deg >= 180 or c.camera.vfov_deg >= 180:

@@ -1,11 +1,12 @@
 """The ``Pipeline``: gaze samples in (one or a batch), typed events out. Pure and deterministic.
 
-Per sample: validate and convert into H once at the door, feed the I-DT detector. Only when a
-fixation closes or ``1/update_rate_hz`` of stream time has passed since the last recompute does
-the rest run: attention, collection, defect estimate, MR drone. That keeps the per-sample path to
-a few dozen float operations. Stream time comes from the samples only (``t``); a rejected
-sample with a good time still moves it on, so an invalid stretch closes a candidate after
-``max_gap_s`` and attention decays while the eye tracker reports nothing.
+Per sample: validate and convert into H once at the door, feed the fixation detector
+(``[pipeline.fixation] method``: the paper's I-DT or the I-VT). Only when a fixation closes or
+``1/update_rate_hz`` of stream time has passed since the last recompute does the rest run:
+attention, collection, defect estimate, MR drone. That keeps the per-sample path to a few dozen
+float operations. Stream time comes from the samples only (``t``); a rejected sample with a good
+time still moves it on, so an invalid stretch closes a candidate after ``max_gap_s`` and
+attention decays while the eye tracker reports nothing.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pipeline.attention import AttentionTracker
 from pipeline.collection import Collector
 from pipeline.config import PipelineConfig
 from pipeline.events import AttentionEvent, DefectEvent, Event, FixationEvent
-from pipeline.fixations import FixationDetector
+from pipeline.fixations import make_detector
 from pipeline.frames import frame_signs
 from pipeline.mr_drone import MrDrone
 from pipeline.types import AttentionLevel, AttentionMetrics, DefectEstimate, Fixation, GazeSample, Vec3, WireFrame
@@ -47,7 +48,7 @@ class Pipeline:
         cfg = config or PipelineConfig()
         self.config = cfg
         self.frame = frame
-        self._detector = FixationDetector(cfg)
+        self._detector = make_detector(cfg)
         self._attention = AttentionTracker(cfg)
         self._collector = Collector(cfg, first_defect_id=first_defect_id)
         self._drone = MrDrone(cfg)

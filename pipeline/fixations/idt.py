@@ -1,4 +1,5 @@
-"""3D dispersion-based fixation identification (I-DT), streaming and batch (SPEC section 4).
+"""3D dispersion-based fixation identification (I-DT), streaming and batch (SPEC section 4):
+the paper's detector, ``[pipeline.fixation] method = "idt"``.
 
 The test for a new hit point ``p`` against the open candidate (``n`` points, running sums ``S``
 of their hits and ``So`` of their eye origins) is the paper's ``|p - c| <= r`` with
@@ -21,28 +22,10 @@ import math
 
 import numpy as np
 
-from pipeline.attention import OpenCandidate
 from pipeline.config import PipelineConfig
+from pipeline.fixations.common import OpenCandidate, fixations_from_sums, sphere_k2, unit_normal
+from pipeline.fixations.common import open_candidate_tuple as _open
 from pipeline.types import Fixation, Vec3
-
-
-_open = tuple.__new__  # OpenCandidate(...) without NamedTuple's Python-level __new__
-
-
-def unit_normal(nx: float, ny: float, nz: float, centre: Vec3, origin: Vec3) -> Vec3:
-    """The normalised sum of a fixation's normals; if they cancel out (a mesh seen edge-on),
-    the direction from the centre toward the eye (the surface faces the viewer); if even that
-    is zero, -z."""
-    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if norm > 0.0:
-        return (nx / norm, ny / norm, nz / norm)
-    fx, fy, fz = origin[0] - centre[0], origin[1] - centre[1], origin[2] - centre[2]
-    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-    return (fx / norm, fy / norm, fz / norm) if norm > 0.0 else (0.0, 0.0, -1.0)
-
-
-def _k2(config: PipelineConfig) -> float:
-    return math.tan(math.radians(config.fixation.diameter_deg / 2.0)) ** 2
 
 
 class FixationDetector:
@@ -67,7 +50,7 @@ class FixationDetector:
         cfg = config or PipelineConfig()
         self._min = cfg.fixation.min_samples
         (self.push, self.gap, self.flush, self.open_candidate, self.open_normal,
-         self._count) = _detector(_k2(cfg), cfg.fixation.max_gap_s, self._min, cfg.sample_interval_s)
+         self._count) = _detector(sphere_k2(cfg), cfg.fixation.max_gap_s, self._min, cfg.sample_interval_s)
 
     @property
     def n(self) -> int:
@@ -220,7 +203,7 @@ def detect_fixations(t: np.ndarray, origin: np.ndarray, hit: np.ndarray, normal:
     normal = np.asarray(normal, dtype=np.float64)
     if hit.shape != (n_samples, 3) or origin.shape != (n_samples, 3) or normal.shape != (n_samples, 3):
         raise ValueError("origin, hit and normal must be (N, 3) arrays matching t")
-    k2 = _k2(cfg)
+    k2 = sphere_k2(cfg)
     # Rows hx hy hz ox oy oz, padded so indices past the end can be read (and always break).
     x = np.zeros((6, n_samples + _ROUNDS + 1))
     x[0:3, :n_samples] = hit.T
@@ -369,17 +352,4 @@ def _fixations(t: np.ndarray, hit: np.ndarray, origin: np.ndarray, normal: np.nd
         m = int(np.searchsorted(-length, -r, side="left"))  # fixations with more than r samples
         sums[:m] += x[first[:m] + r]
     sums[order] = sums.copy()
-    nf = n.astype(np.float64)
-    centre = sums[:, 0:3] / nf[:, None]
-    mean_origin = sums[:, 3:6] / nf[:, None]
-    nx, ny, nz = sums[:, 6], sums[:, 7], sums[:, 8]
-    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = sums[:, 6:9] / norm[:, None]
-    for k in np.flatnonzero(~(norm > 0.0)).tolist():  # normals that cancel out: rare
-        unit[k] = unit_normal(0.0, 0.0, 0.0, tuple(centre[k].tolist()), tuple(mean_origin[k].tolist()))
-    t_start = t[starts]
-    t_end = t[ends - 1]
-    duration = (t_end - t_start) + cfg.sample_interval_s
-    return list(map(Fixation, range(len(n)), map(tuple, centre.tolist()), map(tuple, unit.tolist()),
-                    map(tuple, mean_origin.tolist()), t_start.tolist(), t_end.tolist(), duration.tolist(), n.tolist()))
+    return fixations_from_sums(sums, n, t[starts], t[ends - 1], cfg)

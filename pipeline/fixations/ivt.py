@@ -1,0 +1,351 @@
+"""Velocity-threshold fixation identification (I-VT) on the 3D gaze direction, streaming and
+batch: ``[pipeline.fixation] method = "ivt"`` (docs/pipeline.md).
+
+Why: the paper's I-DT lets saccade samples that stay inside its sphere join a fixation (about
+90 % of samples end up in fixations where human coders mark 77 %), which pulls centres toward
+the saccade path and lengthens durations. A velocity test finds the saccades themselves.
+
+Per validated sample ``i`` in H, ``u_i`` is the unit gaze direction ``(hit - origin) / |hit - origin|``
+and ``w`` the threshold ``velocity_deg_s`` in rad/s. Samples are in one *chain* while no two
+consecutive ones are more than ``max_gap_s`` apart.
+
+- ``c_i`` (slow, central difference): ``|u_{i+1} - u_{i-1}|^2 <= (w (t_{i+1} - t_{i-1}))^2``,
+  with ``i-1`` and ``i+1`` in ``i``'s chain (so the first and last sample of a chain are never
+  slow by this test). The chord ``|u - u'|`` is the angle between them to within 0.01 % below
+  2 deg per sample. The central difference halves the per-sample noise of a backward one: with
+  HoloLens 2 precision (0.3 deg RMS) a 30 deg/s threshold is ~3.3 noise sigmas.
+- ``b_i`` (slow step in): ``|u_i - u_{i-1}|^2 <= (w (t_i - t_{i-1}))^2``.
+- Sample ``i`` is a fixation sample when ``c_i``, or ``c_{i-1}`` and ``b_i``: the last sample
+  before a saccade fails ``c`` (its central difference spans the saccade's first step) but still
+  arrived slowly, so it stays in the fixation, as hand coders mark it.
+- Consecutive fixation samples of a chain form a run. A run that starts within ``merge_gap_s``
+  of the previous fixation's last sample, with its first hit inside that fixation's I-DT sphere
+  (``diameter_deg``, the I-DT test of ``idt``), continues it: a noise spike or a small
+  correction splits nothing. Otherwise the previous fixation closes.
+- A fixation has at least ``ivt_min_samples`` fixation samples (>= 2). Its centre, normal and
+  origin are the means over its fixation samples only (not the merged-over ones); it spans
+  from its first to its last fixation sample; duration = ``t_last - t_first +`` the nominal
+  interval (SPEC section 4).
+
+Streaming decides sample ``i``'s label when sample ``i+1`` arrives (one sample, 17 ms, late) and
+closes a fixation as soon as no later sample could join it. ``detect_fixations`` (numpy) gives
+exactly the streaming result: the same float expressions in the same order, the sums
+accumulated left to right from each fixation's first sample (``np.cumsum`` seeded with the
+fixation's sums so far, as ``+=`` does).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.config import PipelineConfig
+from pipeline.fixations.common import OpenCandidate, fixations_from_sums, sphere_k2, unit_normal
+from pipeline.fixations.common import open_candidate_tuple as _open
+from pipeline.types import Fixation, Vec3
+
+
+class VelocityFixationDetector:
+    """Streaming I-VT over validated samples in H, with the interface of ``FixationDetector``
+    (``push``, ``gap``, ``flush``, ``open_candidate``, ``open_normal``, ``n``,
+    ``open_qualifies``). Memory: the last two samples and the open fixation's running sums."""
+
+    __slots__ = ("push", "gap", "flush", "open_candidate", "open_normal", "_count", "_min")
+
+    def __init__(self, config: PipelineConfig | None = None) -> None:
+        cfg = config or PipelineConfig()
+        f = cfg.fixation
+        self._min = f.ivt_min_samples
+        (self.push, self.gap, self.flush, self.open_candidate, self.open_normal,
+         self._count) = _detector(math.radians(f.velocity_deg_s), sphere_k2(cfg), f.max_gap_s, f.merge_gap_s,
+                                  self._min, cfg.sample_interval_s)
+
+    @property
+    def n(self) -> int:
+        """Fixation samples in the open fixation (0: none open)."""
+        return self._count()
+
+    @property
+    def open_qualifies(self) -> bool:
+        """True when the open fixation already has ``ivt_min_samples`` samples."""
+        return self._count() >= self._min
+
+
+def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_samples: int,  # noqa: C901
+              dt: float):
+    """The detector's closures over shared state (see ``idt._detector`` for why closures).
+
+    State: the chain's last two samples, ``q`` (direction, time) and ``p`` (the pending one,
+    whose label waits for the next sample: all fields, and ``ext`` = ``c_{p-1} and b_p``);
+    the open fixation's count ``n``, sums, first/last times and whether the last settled
+    sample was one of its samples (``contig``)."""
+    have = 0  # samples of the current chain seen (capped at 2): 0 = no chain
+    tq = qux = quy = quz = 0.0
+    tp = pox = poy = poz = phx = phy = phz = pnx = pny = pnz = pux = puy = puz = 0.0
+    ext = False
+    n = 0.0
+    min_n = float(min_samples)
+    index = 0
+    contig = False
+    t_first = t_last = 0.0
+    sx = sy = sz = ox = oy = oz = snx = sny = snz = 0.0
+
+    def close() -> Fixation | None:
+        nonlocal n, index
+        count = n
+        n = 0.0
+        if count < min_n:
+            return None
+        centre = (sx / count, sy / count, sz / count)
+        origin = (ox / count, oy / count, oz / count)
+        fix = Fixation(index, centre, unit_normal(snx, sny, snz, centre, origin), origin,
+                       t_first, t_last, (t_last - t_first) + dt, int(count))
+        index += 1
+        return fix
+
+    def settle(slow: bool) -> Fixation | None:
+        """Label the pending sample ``p``: add it to the open fixation, merge it in, or open a
+        new one with it (returning the fixation that closed)."""
+        nonlocal n, contig, t_first, t_last, sx, sy, sz, ox, oy, oz, snx, sny, snz
+        if not slow:
+            contig = False
+            return None
+        closed = None
+        if n:
+            if not contig:
+                if tp - t_last <= merge_gap_s:
+                    dx = n * phx - sx
+                    dy = n * phy - sy
+                    dz = n * phz - sz
+                    ex = sx - ox
+                    ey = sy - oy
+                    ez = sz - oz
+                    contig = dx * dx + dy * dy + dz * dz <= k2 * (ex * ex + ey * ey + ez * ez)
+            if contig:
+                n += 1.0
+                sx += phx
+                sy += phy
+                sz += phz
+                ox += pox
+                oy += poy
+                oz += poz
+                snx += pnx
+                sny += pny
+                snz += pnz
+                t_last = tp
+                return None
+            closed = close()
+        n = 1.0
+        sx = phx
+        sy = phy
+        sz = phz
+        ox = pox
+        oy = poy
+        oz = poz
+        snx = pnx
+        sny = pny
+        snz = pnz
+        t_first = t_last = tp
+        contig = True
+        return closed
+
+    def end_chain() -> Fixation | None:
+        """The chain ends after ``p``: label it (no next sample: ``c_p`` is false), close."""
+        nonlocal have
+        have = 0
+        closed = settle(ext)
+        if n:
+            last = close()
+            if last is not None:  # (both cannot be fixations: a new one opened by p has 1 < min samples)
+                return last
+        return closed
+
+    def push(t: float, o_x: float, o_y: float, o_z: float, hx: float, hy: float, hz: float,
+             nx: float, ny: float, nz: float) -> Fixation | None:
+        nonlocal have, tq, qux, quy, quz, tp, pox, poy, poz, phx, phy, phz, pnx, pny, pnz, pux, puy, puz, ext
+        gx = hx - o_x
+        gy = hy - o_y
+        gz = hz - o_z
+        g2 = gx * gx + gy * gy + gz * gz
+        inv = 1.0 / math.sqrt(g2) if g2 > 0.0 else 0.0
+        ux = gx * inv
+        uy = gy * inv
+        uz = gz * inv
+        closed = None
+        new_ext = False
+        if have:
+            step = t - tp
+            if step > max_gap_s:
+                closed = end_chain()
+            else:
+                slow = False
+                if have == 2:
+                    dx = ux - qux
+                    dy = uy - quy
+                    dz = uz - quz
+                    a = w * (t - tq)
+                    slow = dx * dx + dy * dy + dz * dz <= a * a
+                closed = settle(slow or ext)
+                if slow:
+                    dx = ux - pux
+                    dy = uy - puy
+                    dz = uz - puz
+                    a = w * step
+                    new_ext = dx * dx + dy * dy + dz * dz <= a * a
+                elif n and not contig and t - t_last > merge_gap_s:
+                    closed = close()  # (settle closed nothing: it only closes when it opens)
+                tq = tp
+                qux = pux
+                quy = puy
+                quz = puz
+                have = 2
+        if not have:
+            have = 1
+        tp = t
+        pox = o_x
+        poy = o_y
+        poz = o_z
+        phx = hx
+        phy = hy
+        phz = hz
+        pnx = nx
+        pny = ny
+        pnz = nz
+        pux = ux
+        puy = uy
+        puz = uz
+        ext = new_ext
+        return closed
+
+    def gap(t: float) -> Fixation | None:
+        """Stream time ``t`` passed without a gaze point: a hole longer than ``max_gap_s`` ends
+        the chain (and the open fixation)."""
+        if have and t - tp > max_gap_s:
+            return end_chain()
+        return None
+
+    def flush() -> Fixation | None:
+        """End of stream: label the pending sample and close the open fixation."""
+        return end_chain() if have else None
+
+    def open_candidate() -> OpenCandidate | None:
+        if n < min_n:
+            return None
+        return _open(OpenCandidate, (t_first, (t_last - t_first) + dt, (sx / n, sy / n, sz / n),
+                                     (ox / n, oy / n, oz / n)))
+
+    def open_normal() -> Vec3:
+        norm = math.sqrt(snx * snx + sny * sny + snz * snz)
+        if norm > 0.0:
+            return (snx / norm, sny / norm, snz / norm)
+        return unit_normal(snx, sny, snz, (sx / n, sy / n, sz / n), (ox / n, oy / n, oz / n))
+
+    def count() -> int:
+        return int(n)
+
+    return push, gap, flush, open_candidate, open_normal, count
+
+
+# ---------------------------------------------------------------------------------------------
+# Batch
+
+
+def sample_labels(t: np.ndarray, origin: np.ndarray, hit: np.ndarray, config: PipelineConfig,
+                  decided: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fixation-sample labels of the first ``decided`` samples (``c_i or (c_{i-1} and b_i)``,
+    module docstring) and the chain breaks: ``(labels, joins)``, ``joins[i]`` = sample ``i``
+    is in sample ``i-1``'s chain."""
+    f = config.fixation
+    w = math.radians(f.velocity_deg_s)
+    n_samples = t.shape[0]
+    g = hit - origin
+    gx, gy, gz = g[:, 0], g[:, 1], g[:, 2]
+    g2 = gx * gx + gy * gy + gz * gz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.sqrt(g2)
+    inv[~(g2 > 0.0)] = 0.0
+    ux, uy, uz = gx * inv, gy * inv, gz * inv
+    joins = np.zeros(n_samples + 1, dtype=bool)
+    np.less_equal(t[1:] - t[:-1], f.max_gap_s, out=joins[1:n_samples])
+    slow = np.zeros(n_samples, dtype=bool)  # c_i
+    if n_samples >= 3:
+        dx, dy, dz = ux[2:] - ux[:-2], uy[2:] - uy[:-2], uz[2:] - uz[:-2]
+        a = w * (t[2:] - t[:-2])
+        slow[1:-1] = (dx * dx + dy * dy + dz * dz <= a * a) & joins[1:n_samples - 1] & joins[2:n_samples]
+    label = slow.copy()
+    if n_samples >= 2:
+        dx, dy, dz = ux[1:] - ux[:-1], uy[1:] - uy[:-1], uz[1:] - uz[:-1]
+        a = w * (t[1:] - t[:-1])
+        label[1:] |= slow[:-1] & (dx * dx + dy * dy + dz * dz <= a * a)
+    return label[:decided], joins
+
+
+def detect_fixations(t: np.ndarray, origin: np.ndarray, hit: np.ndarray, normal: np.ndarray, *,
+                     config: PipelineConfig | None = None, flush: bool = False) -> list[Fixation]:
+    """All I-VT fixations of a validated stream in H (arrays: ``t`` (N,), the others (N, 3)):
+    exactly what ``VelocityFixationDetector`` returns pushed the same samples one by one (and,
+    with ``flush=True``, then flushed).
+
+    Labels are vectorised; the runs are then walked in Python, one step per run (a few per
+    second of gaze), each run's rows added to its fixation's sums with one seeded cumsum."""
+    cfg = config or PipelineConfig()
+    f = cfg.fixation
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    n_samples = t.shape[0]
+    if n_samples == 0:
+        return []
+    hit = np.asarray(hit, dtype=np.float64)
+    origin = np.asarray(origin, dtype=np.float64)
+    normal = np.asarray(normal, dtype=np.float64)
+    if hit.shape != (n_samples, 3) or origin.shape != (n_samples, 3) or normal.shape != (n_samples, 3):
+        raise ValueError("origin, hit and normal must be (N, 3) arrays matching t")
+    # Streaming has labelled every sample but the last (its label waits for the next one).
+    label, joins = sample_labels(t, origin, hit, cfg, n_samples if flush else n_samples - 1)
+    fix_idx = np.flatnonzero(label)
+    if fix_idx.size == 0:
+        return []
+    chain = np.cumsum(~joins[:n_samples])  # chain number of each sample
+    run_start = np.ones(fix_idx.size, dtype=bool)
+    run_start[1:] = (fix_idx[1:] != fix_idx[:-1] + 1) | (chain[fix_idx[1:]] != chain[fix_idx[:-1]])
+    starts = np.flatnonzero(run_start).tolist()
+    ends = starts[1:] + [fix_idx.size]
+    rows = np.concatenate([hit, origin, normal], axis=1)[fix_idx]
+    k2 = sphere_k2(cfg)
+    merge_gap_s = f.merge_gap_s
+    t_fix = t[fix_idx].tolist()
+    chain_fix = chain[fix_idx].tolist()
+    groups: list[tuple[int, int, int, np.ndarray]] = []  # (first, last position in fix_idx, count, sums)
+    first = last = count = 0
+    sums = None
+    for a, b in zip(starts, ends):
+        if sums is not None:
+            if chain_fix[a] == chain_fix[last] and t_fix[a] - t_fix[last] <= merge_gap_s:
+                sx, sy, sz, ox, oy, oz = sums[:6].tolist()
+                hx, hy, hz = rows[a, 0:3].tolist()
+                nf = float(count)
+                dx = nf * hx - sx
+                dy = nf * hy - sy
+                dz = nf * hz - sz
+                ex = sx - ox
+                ey = sy - oy
+                ez = sz - oz
+                if dx * dx + dy * dy + dz * dz <= k2 * (ex * ex + ey * ey + ez * ez):
+                    sums = np.cumsum(np.vstack([sums, rows[a:b]]), axis=0)[-1]
+                    count += b - a
+                    last = b - 1
+                    continue
+            groups.append((first, last, count, sums))
+        sums = np.cumsum(rows[a:b], axis=0)[-1]
+        first, last, count = a, b - 1, b - a
+    # The last fixation is closed in streaming once a later sample can no longer join it.
+    e = int(fix_idx[last])
+    if flush or not joins[e + 1:n_samples].all() or (e < n_samples - 2 and t[-1] - t[e] > merge_gap_s):
+        groups.append((first, last, count, sums))
+    groups = [g for g in groups if g[2] >= f.ivt_min_samples]
+    if not groups:
+        return []
+    firsts = fix_idx[[g[0] for g in groups]]
+    lasts = fix_idx[[g[1] for g in groups]]
+    return fixations_from_sums(np.array([g[3] for g in groups]), np.array([g[2] for g in groups]),
+                               t[firsts], t[lasts], cfg)

@@ -1,0 +1,198 @@
+"""Streaming and batch I-VT on the 3D gaze direction (pipeline.fixations.ivt)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from pipeline import Pipeline
+from pipeline.config import FixationConfig, PipelineConfig
+from pipeline.events import FixationEvent
+from pipeline.fixations import FixationDetector, VelocityFixationDetector, detect_fixations, make_detector
+from pipeline.validation import check_sample
+
+from .pipeline_synth import DT, gaze_session, sample
+from .test_fixations import _random_session
+
+IVT = PipelineConfig(fixation=FixationConfig(method="ivt"))
+P = (0.0, 0.0, 2.0)
+Q = (1.0, 0.0, 2.0)  # 26.6 deg from P, seen from the origin
+
+
+def _stream(samples, config=IVT):
+    """Validated rows in H, the fixations the streaming detector closed, the push index of each
+    closing, and the detector (not flushed)."""
+    det = make_detector(config)
+    rows, fixes, at = [], [], []
+    prev = -math.inf
+    for s in samples:
+        r = check_sample(s, prev)
+        if isinstance(r, str):
+            continue
+        prev = r[0]
+        f = det.push(*r)
+        if f is not None:
+            fixes.append(f)
+            at.append(len(rows))
+        rows.append(r)
+    return np.array(rows).reshape(-1, 10), fixes, at, det
+
+
+def _batch(rows, config=IVT, flush=False):
+    return detect_fixations(rows[:, 0], rows[:, 1:4], rows[:, 4:7], rows[:, 7:10], config=config, flush=flush)
+
+
+def _stare(point, k0, count, t0=0.0):
+    return [sample(t0 + (k0 + k) * DT, point) for k in range(count)]
+
+
+def test_method_picks_the_detector():
+    assert isinstance(make_detector(), FixationDetector)  # the paper's I-DT stays the default
+    assert isinstance(make_detector(IVT), VelocityFixationDetector)
+    assert PipelineConfig.from_dict({"fixation": {"method": "ivt"}}).fixation.method == "ivt"
+    with pytest.raises(ValueError, match="method = 'ivt2'"):
+        PipelineConfig.from_dict({"fixation": {"method": "ivt2"}})
+    with pytest.raises(ValueError, match="merge_gap_s"):
+        PipelineConfig(fixation=FixationConfig(merge_gap_s=0.2, max_gap_s=0.1))
+    with pytest.raises(ValueError, match="ivt_min_samples"):
+        PipelineConfig(fixation=FixationConfig(ivt_min_samples=1))
+
+
+def test_a_stare_between_saccades_by_hand():
+    # samples 0-9 at P, 10-19 at Q (one jump between 9 and 10).
+    # 0: first of its chain, never slow; 1-8: central differences 0 -> slow; 9: its central
+    # difference spans the jump (fast) but it arrived slowly after a slow sample -> fixation;
+    # 10: fast both ways; 11: slow -> a new run 2 samples after 9, 1 m outside P's sphere -> P's
+    # fixation closes when sample 11 is labelled, i.e. when sample 12 is pushed.
+    rows, fixes, at, det = _stream(_stare(P, 0, 10) + _stare(Q, 10, 10))
+    assert len(fixes) == 1 and at == [12]
+    f = fixes[0]
+    assert (f.sample_count, f.t_start_s, f.t_end_s) == (9, 1 * DT, 9 * DT)
+    assert f.duration_s == pytest.approx(9 / 60)  # t_end - t_start + 1/60 = 150 ms
+    assert f.centre_m == P and f.normal == (0.0, 0.0, -1.0) and f.origin_m == (0.0, 0.0, 0.0)
+    assert det.n == 8  # 11..18 labelled (19's label waits for the next sample)
+    last = det.flush()  # 18 (slow), 19 (last of the chain: arrived slowly) -> 11..19
+    assert (last.index, last.sample_count, last.t_start_s, last.t_end_s) == (1, 9, 11 * DT, 19 * DT)
+    assert _batch(rows) == fixes
+    assert _batch(rows, flush=True) == fixes + [last]
+
+
+def _pursuit(speed_deg_s: float, count: int = 40) -> list:
+    """The gaze turning about the vertical axis at a constant angular speed, 2 m away."""
+    w = math.radians(speed_deg_s)
+    return [sample(k * DT, (2.0 * math.sin(w * k * DT), 0.0, 2.0 * math.cos(w * k * DT))) for k in range(count)]
+
+
+@pytest.mark.parametrize("speed_deg_s, count", [(29.0, 39), (31.0, 0)])
+def test_threshold_on_the_angular_speed_of_the_gaze_direction(speed_deg_s, count):
+    # chord between directions 2 samples apart = 2 sin(w dt) <= 30 deg/s * 2 dt  <=>  w <= ~30 deg/s
+    rows, _, _, det = _stream(_pursuit(speed_deg_s))
+    last = det.flush()
+    assert (last.sample_count if last else 0) == count  # all but the chain's first sample
+    assert _batch(rows, flush=True) == ([last] if last else [])
+
+
+def test_a_noise_spike_is_merged_over():
+    # 20 samples at P, sample 10 off by 2 deg: 9 stays (arrived slowly), 10 is slow by its
+    # neighbours, 11 is fast both ways, 12 starts a run 2 samples after 10 inside the fixation's
+    # sphere -> one fixation 1..19 with 18 samples (11 not counted in its means)
+    spike = (2.0 * math.tan(math.radians(2.0)), 0.0, 2.0)
+    samples = _stare(P, 0, 10) + [sample(10 * DT, spike)] + _stare(P, 11, 9)
+    rows, fixes, _, det = _stream(samples)
+    last = det.flush()
+    assert fixes == [] and (last.sample_count, last.t_start_s, last.t_end_s) == (18, 1 * DT, 19 * DT)
+    assert last.centre_m[0] == pytest.approx(spike[0] / 18)
+    assert _batch(rows, flush=True) == [last]
+    # without merging (a shorter gap than the break), two fixations: 1..10 and 12..19
+    cfg = PipelineConfig(fixation=FixationConfig(method="ivt", merge_gap_s=0.02))
+    rows, fixes, _, det = _stream(samples, cfg)
+    assert [(f.sample_count, f.t_start_s) for f in fixes + [det.flush()]] == [(10, 1 * DT), (8, 12 * DT)]
+
+
+def test_runs_shorter_than_the_minimum_are_not_fixations():
+    # 5 samples at P give a run of 4 (1..4); 6 give 5
+    for count, expected in ((5, []), (6, [5])):
+        _, fixes, _, _ = _stream(_stare(P, 0, count) + _stare(Q, count, 10))
+        assert [f.sample_count for f in fixes] == expected
+
+
+def test_a_hole_longer_than_max_gap_ends_the_chain_and_the_fixation():
+    samples = _stare(P, 0, 10) + _stare(P, 10, 10, t0=0.2)  # the same spot after a 0.2 s hole
+    rows, fixes, at, det = _stream(samples)
+    # 9 is the last of its chain: no central difference, but it arrived slowly -> 1..9
+    assert [(f.sample_count, f.t_end_s) for f in fixes] == [(9, 9 * DT)] and at == [10]
+    assert _batch(rows) == fixes
+    # through the pipeline's gap(): invalid samples move stream time on and close it at once
+    det = make_detector(IVT)
+    for k in range(10):
+        assert det.push(k * DT, 0, 0, 0, *P, 0, 0, -1.0) is None
+    assert det.gap(9 * DT + 0.05) is None
+    f = det.gap(9 * DT + 0.11)
+    assert f == fixes[0] and det.n == 0 and det.flush() is None
+
+
+def test_a_short_hole_is_bridged():
+    # one invalid sample (33 ms between valid ones, under max_gap_s): still one chain, one fixation
+    samples = _stare(P, 0, 10) + [sample(10 * DT, None, valid=False)] + _stare(P, 11, 10)
+    rows, fixes, _, det = _stream(samples)
+    assert fixes == [] and det.flush().sample_count == 19
+
+
+def test_open_candidate_counts_once_it_has_the_minimum():
+    det = make_detector(IVT)
+    for k in range(6):
+        det.push(k * DT, 0, 0, 0, *P, 0, 0, -1.0)
+    assert det.n == 4 and det.open_candidate() is None and not det.open_qualifies  # 1..4 settled
+    det.push(6 * DT, 0, 0, 0, *P, 0, 0, -1.0)
+    oc = det.open_candidate()
+    assert det.open_qualifies and oc.t_start_s == DT and oc.duration_s == pytest.approx(5 * DT)  # 1..5
+    assert oc.centre_m == P and det.open_normal() == (0.0, 0.0, -1.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_targets=st.integers(1, 40), long_stares=st.booleans(),
+       velocity=st.sampled_from([5.0, 30.0, 100.0]), merge_gap=st.sampled_from([0.02, 0.06, 0.1]),
+       min_samples=st.sampled_from([2, 5, 8]), diameter=st.sampled_from([1.0, 2.86]))
+def test_batch_equals_streaming_bit_for_bit(seed, n_targets, long_stares, velocity, merge_gap, min_samples, diameter):
+    cfg = PipelineConfig(fixation=FixationConfig(method="ivt", velocity_deg_s=velocity, merge_gap_s=merge_gap,
+                                                 ivt_min_samples=min_samples, diameter_deg=diameter))
+    rows, fixes, _, det = _stream(_random_session(seed, n_targets, long_stares), cfg)
+    if rows.shape[0] == 0:
+        return
+    assert _batch(rows, cfg) == fixes  # dataclass == compares every float exactly
+    last = det.flush()
+    assert _batch(rows, cfg, flush=True) == fixes + ([last] if last is not None else [])
+
+
+@pytest.mark.parametrize("noise_deg", [0.1, 0.3, 0.6])
+def test_batch_equals_streaming_under_eye_tracker_noise(noise_deg):
+    # noise near the threshold splits and merges runs all the time: every branch runs
+    rng = random.Random(11)
+    noise_m = 2.0 * math.tan(math.radians(noise_deg))
+    targets = [((rng.uniform(-1, 1), rng.uniform(-1, 1), 2.0), (0.0, 0.0, -1.0), rng.choice([3, 12, 20, 60]))
+               for _ in range(300)]
+    rows, fixes, _, det = _stream(gaze_session(targets, rng=rng, noise_m=noise_m, saccade_samples=2))
+    assert fixes
+    assert _batch(rows) == fixes
+    assert _batch(rows, flush=True) == fixes + ([last] if (last := det.flush()) is not None else [])
+
+
+def test_the_pipeline_runs_the_configured_detector():
+    rng = random.Random(5)
+    targets = [((rng.uniform(-1, 1), rng.uniform(-1, 1), 2.0), (0.0, 0.0, -1.0), 20) for _ in range(30)]
+    samples = gaze_session(targets, rng=rng, noise_m=0.003, saccade_samples=2, frame="unity")
+    p = Pipeline(IVT, frame="unity")
+    events = p.push_batch(samples) + p.flush()
+    got = [e.fixation for e in events if isinstance(e, FixationEvent)]
+    rows = []
+    prev = -math.inf
+    for s in samples:
+        r = check_sample(s, prev, -1.0, 1.0)
+        prev = r[0]
+        rows.append(r)
+    assert got == _batch(np.array(rows), flush=True)
+    assert len(got) == 30
