@@ -27,10 +27,10 @@ class FixationConfig:
     """Fixation detection: the paper's 3D I-DT (SPEC section 4, ``method = "idt"``) or a velocity
     threshold on the 3D gaze direction (``"ivt"``, docs/pipeline.md)."""
 
-    method: FixationMethod = "idt"
     diameter_deg: float = 2.86  # sphere diameter as visual angle at the mean eye distance (ivt: the merge sphere)
     min_samples: int = 8  # at 60 Hz: 8 samples = 133 ms
     max_gap_s: float = 0.1  # not in the paper: a longer hole (or invalid stretch) ends a candidate
+    method: FixationMethod = "idt"
     # ivt only (not in the paper; chosen on hand-coded data, docs/pipeline.md):
     velocity_deg_s: float = 30.0  # a sample is slow below this angular speed (central difference)
     ivt_min_samples: int = 5  # at 60 Hz: 83 ms
