@@ -1,7 +1,7 @@
 """Pipeline throughput and memory (issue 2: streaming >= 500,000 samples/s through the whole
 Pipeline on one core, batch fixations >= 1,000,000 samples/s, memory flat over the session).
 
-Run: python benchmarks/pipeline_throughput.py [--samples 1000000] [--quick]
+Run: python benchmarks/pipeline_throughput.py [--samples 1000000] [--quick] [--method idt|ivt]
 
 The session is generated here, seeded: 60 Hz with clock jitter; scanning (fixations of
 150-400 ms on random points of a wall 1-5 m away, 2-4 mm noise, saccades of 2-4 samples),
@@ -25,7 +25,8 @@ from typing import Iterator
 import numpy as np
 
 import benchlib
-from pipeline import GazeSample, Pipeline
+from pipeline import GazeSample, Pipeline, PipelineConfig
+from pipeline.config import FixationConfig
 from pipeline.fixations import detect_fixations
 from pipeline.validation import check_sample
 
@@ -99,7 +100,7 @@ def session(n: int, seed: int = 1, chunk: int = 100_000) -> Iterator[GazeSample]
             yield GazeSample(ti, o, d, h if v else None, nn if v else None, v)
 
 
-def bench_streaming(n: int, repeat: int, chunk: int = 10_000) -> tuple[float, Pipeline]:
+def bench_streaming(n: int, repeat: int, chunk: int = 10_000, cfg: PipelineConfig | None = None) -> tuple[float, Pipeline]:
     """Samples/s of ``Pipeline.push`` over an ``n``-sample session, best of ``repeat`` runs, in
     CPU time of this process (other load on the machine does not count against it).
 
@@ -108,9 +109,9 @@ def bench_streaming(n: int, repeat: int, chunk: int = 10_000) -> tuple[float, Pi
     list of a million objects (which measures memory latency, not the pipeline).
     """
     best = math.inf
-    p = Pipeline(frame="unity")
+    p = Pipeline(cfg, frame="unity")
     for _ in range(repeat):
-        p = Pipeline(frame="unity")
+        p = Pipeline(cfg, frame="unity")
         push = p.push
         elapsed = 0.0
         source = session(n)
@@ -126,8 +127,8 @@ def bench_streaming(n: int, repeat: int, chunk: int = 10_000) -> tuple[float, Pi
     return n / best, p
 
 
-def bench_latency(samples: list[GazeSample]) -> dict[str, float]:
-    p = Pipeline(frame="unity")
+def bench_latency(samples: list[GazeSample], cfg: PipelineConfig | None = None) -> dict[str, float]:
+    p = Pipeline(cfg, frame="unity")
     push = p.push
     clock = time.perf_counter_ns
     lat = np.empty(len(samples))
@@ -139,7 +140,7 @@ def bench_latency(samples: list[GazeSample]) -> dict[str, float]:
             "p999_us": float(np.percentile(lat, 99.9)) / 1e3}
 
 
-def bench_batch(samples: list[GazeSample], repeat: int) -> tuple[float, int]:
+def bench_batch(samples: list[GazeSample], repeat: int, cfg: PipelineConfig | None = None) -> tuple[float, int]:
     rows = []
     prev = -math.inf
     for s in samples:
@@ -153,15 +154,15 @@ def bench_batch(samples: list[GazeSample], repeat: int) -> tuple[float, int]:
     fixes = []
     for _ in range(repeat):
         start = time.process_time()
-        fixes = detect_fixations(t, origin, hit, normal)
+        fixes = detect_fixations(t, origin, hit, normal, config=cfg)
         best = min(best, time.process_time() - start)
     return len(t) / best, len(fixes)
 
 
-def bench_memory(n: int) -> list[tuple[int, int, int]]:
+def bench_memory(n: int, cfg: PipelineConfig | None = None) -> list[tuple[int, int, int]]:
     """(samples so far, resident set size, defects held) along a streamed session: the samples
     are generated on the fly, so nothing but the pipeline accumulates."""
-    p = Pipeline(frame="unity")
+    p = Pipeline(cfg, frame="unity")
     gc.collect()
     out = []
     for k, s in enumerate(session(n, seed=9), start=1):
@@ -172,10 +173,10 @@ def bench_memory(n: int) -> list[tuple[int, int, int]]:
     return out
 
 
-def bench_memory_traced(n: int) -> tuple[int, int, int]:
+def bench_memory_traced(n: int, cfg: PipelineConfig | None = None) -> tuple[int, int, int]:
     """Bytes still held by allocations made in pipeline/ code after ``n`` samples (tracemalloc),
     the part of it that is the defects' records, and the defects count."""
-    p = Pipeline(frame="unity")
+    p = Pipeline(cfg, frame="unity")
     tracemalloc.start()
     for s in session(n, seed=9):
         p.push(s)
@@ -193,12 +194,15 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=1_000_000, help="session length (samples at 60 Hz)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs; the best counts")
     ap.add_argument("--quick", action="store_true", help="200,000 samples, one run each")
+    ap.add_argument("--method", choices=["idt", "ivt"], default="idt",
+                    help="[pipeline.fixation] method: the paper's I-DT (default) or the I-VT")
     args = ap.parse_args()
+    cfg = PipelineConfig(fixation=FixationConfig(method=args.method))
     n = 200_000 if args.quick else args.samples
     repeat = 1 if args.quick else args.repeat
     print(benchlib.machine_line())
-    print(f"session: {n:,} samples ({n / 60 / 3600:.1f} h of 60 Hz gaze)")
-    rate, p = bench_streaming(n, repeat)
+    print(f"session: {n:,} samples ({n / 60 / 3600:.1f} h of 60 Hz gaze), fixation method {args.method}")
+    rate, p = bench_streaming(n, repeat, cfg=cfg)
     samples = list(session(n))
     gc.freeze()  # the sample list is the benchmark's, not the pipeline's: keep it out of GC passes
     s = p.stats
@@ -207,30 +211,30 @@ def main() -> None:
     print("throughput in CPU seconds of this process, best of", repeat)
     print(benchlib.target_line("streaming Pipeline.push, one sample at a time", rate, "samples/s", ">=", 500_000))
     print(f"  streaming CPU time per sample: {1e6 / rate:.3f} us")
-    lat = bench_latency(samples[: min(n, 300_000)])
+    lat = bench_latency(samples[: min(n, 300_000)], cfg)
     print(f"  streaming per-sample wall time: p50 {lat['p50_us']:.2f} us, p99 {lat['p99_us']:.2f} us, "
           f"p99.9 {lat['p999_us']:.1f} us (timer overhead included)")
-    batch_rate, n_fix = bench_batch(samples, repeat)
+    batch_rate, n_fix = bench_batch(samples, repeat, cfg)
     print(benchlib.target_line("batch detect_fixations", batch_rate, "samples/s", ">=", 1_000_000))
     print(f"  batch CPU time per sample: {1e6 / batch_rate:.3f} us")
     del samples
     gc.unfreeze()
     gc.collect()
     mem_n = 200_000 if args.quick else 1_000_000
-    mem = bench_memory(mem_n)
+    mem = bench_memory(mem_n, cfg)
     print(f"  resident set size while streaming {mem_n:,} samples (generated on the fly):")
     print("   " + "  ".join(f"{k // 1000}k: {rss / 2**20:.1f} MiB" for k, rss, _ in mem))
     growth = mem[-1][1] - mem[0][1]
     print(f"  RSS growth from {mem[0][0]:,} to {mem[-1][0]:,} samples: {growth / 2**20:+.2f} MiB "
           f"(defects held: {mem[0][2]} -> {mem[-1][2]})")
     traced_n = 100_000 if args.quick else 300_000
-    held, in_defects, n_defects = bench_memory_traced(traced_n)
+    held, in_defects, n_defects = bench_memory_traced(traced_n, cfg)
     print(f"  held by pipeline/ allocations after {traced_n:,} samples (tracemalloc): {held / 1024:.1f} KiB, "
           f"of it {in_defects / 1024:.1f} KiB the {n_defects} defects' records "
           f"({in_defects / max(1, n_defects) / 1024:.1f} KiB each)")
     benchlib.record(
         "pipeline_throughput",
-        {"samples": n, "streaming_samples_per_s": rate, "batch_samples_per_s": batch_rate,
+        {"samples": n, "fixation_method": args.method, "streaming_samples_per_s": rate, "batch_samples_per_s": batch_rate,
          "streaming_cpu_us_per_sample": 1e6 / rate, "batch_cpu_us_per_sample": 1e6 / batch_rate,
          "batch_fixations": n_fix, "streaming_p50_us": lat["p50_us"], "streaming_p99_us": lat["p99_us"],
          "rss_first_bytes": mem[0][1], "rss_last_bytes": mem[-1][1], "pipeline_held_bytes": held,

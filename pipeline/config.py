@@ -32,9 +32,9 @@ class FixationConfig:
     max_gap_s: float = 0.1  # not in the paper: a longer hole (or invalid stretch) ends a candidate
     method: FixationMethod = "idt"
     # ivt only (not in the paper; chosen on hand-coded data, docs/pipeline.md):
-    velocity_deg_s: float = 30.0  # a sample is slow below this angular speed (central difference)
+    velocity_deg_s: float = 25.0  # a sample is slow below this angular speed (central difference)
     ivt_min_samples: int = 5  # at 60 Hz: 83 ms
-    merge_gap_s: float = 0.06  # a slow run this soon after a fixation, inside its sphere, continues it
+    merge_gap_s: float = 0.1  # a slow run this soon after a fixation, inside its sphere, continues it
 
 
 @dataclass(frozen=True, slots=True)

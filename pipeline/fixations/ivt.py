@@ -76,20 +76,24 @@ def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_sam
               dt: float):
     """The detector's closures over shared state (see ``idt._detector`` for why closures).
 
-    State: the chain's last two samples, ``q`` (direction, time) and ``p`` (the pending one,
-    whose label waits for the next sample: all fields, and ``ext`` = ``c_{p-1} and b_p``);
-    the open fixation's count ``n``, sums, first/last times and whether the last settled
-    sample was one of its samples (``contig``)."""
+    State: the chain's last two samples, ``q`` (time, unit direction, ``c_q``) and ``p``, the
+    pending one whose label waits for the next sample (time, unit direction, the pushed tuple);
+    the open fixation's count ``n``, sums, first/last times and whether the last labelled
+    sample was one of its samples (``contig``). The pending sample is kept as the tuple
+    ``push`` received, and ``b_p`` is only computed when ``c_p`` fails and ``c_q`` held: the
+    per-sample path is the direction, one test and the sums."""
     have = 0  # samples of the current chain seen (capped at 2): 0 = no chain
-    tq = qux = quy = quz = 0.0
-    tp = pox = poy = poz = phx = phy = phz = pnx = pny = pnz = pux = puy = puz = 0.0
-    ext = False
+    tq = tp = 0.0
+    qu = pu = (0.0, 0.0, 0.0)
+    pend: tuple = ()
+    cq = False  # c of sample q
     n = 0.0
     min_n = float(min_samples)
     index = 0
     contig = False
     t_first = t_last = 0.0
     sx = sy = sz = ox = oy = oz = snx = sny = snz = 0.0
+    sqrt = math.sqrt
 
     def close() -> Fixation | None:
         nonlocal n, index
@@ -104,24 +108,21 @@ def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_sam
         index += 1
         return fix
 
-    def settle(slow: bool) -> Fixation | None:
-        """Label the pending sample ``p``: add it to the open fixation, merge it in, or open a
-        new one with it (returning the fixation that closed)."""
+    def settle() -> Fixation | None:
+        """The pending sample ``p`` is a fixation sample: add it to the open fixation, merge it
+        in, or open a new fixation with it (returning the one that closed)."""
         nonlocal n, contig, t_first, t_last, sx, sy, sz, ox, oy, oz, snx, sny, snz
-        if not slow:
-            contig = False
-            return None
+        t, pox, poy, poz, phx, phy, phz, pnx, pny, pnz = pend
         closed = None
         if n:
-            if not contig:
-                if tp - t_last <= merge_gap_s:
-                    dx = n * phx - sx
-                    dy = n * phy - sy
-                    dz = n * phz - sz
-                    ex = sx - ox
-                    ey = sy - oy
-                    ez = sz - oz
-                    contig = dx * dx + dy * dy + dz * dz <= k2 * (ex * ex + ey * ey + ez * ez)
+            if not contig and t - t_last <= merge_gap_s:
+                dx = n * phx - sx
+                dy = n * phy - sy
+                dz = n * phz - sz
+                ex = sx - ox
+                ey = sy - oy
+                ez = sz - oz
+                contig = dx * dx + dy * dy + dz * dz <= k2 * (ex * ex + ey * ey + ez * ez)
             if contig:
                 n += 1.0
                 sx += phx
@@ -133,7 +134,7 @@ def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_sam
                 snx += pnx
                 sny += pny
                 snz += pnz
-                t_last = tp
+                t_last = t
                 return None
             closed = close()
         n = 1.0
@@ -146,76 +147,101 @@ def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_sam
         snx = pnx
         sny = pny
         snz = pnz
-        t_first = t_last = tp
+        t_first = t_last = t
         contig = True
         return closed
 
+    def arrived_slowly() -> bool:
+        """``c_q and b_p``: ``p`` (whose ``c_p`` failed) still is a fixation sample."""
+        if not (cq and have == 2):
+            return False
+        px, py, pz = pu
+        qx, qy, qz = qu
+        dx = px - qx
+        dy = py - qy
+        dz = pz - qz
+        a = w * (tp - tq)
+        return dx * dx + dy * dy + dz * dz <= a * a
+
     def end_chain() -> Fixation | None:
         """The chain ends after ``p``: label it (no next sample: ``c_p`` is false), close."""
-        nonlocal have
+        nonlocal have, contig
+        closed = None
+        if arrived_slowly():
+            closed = settle()
+        else:
+            contig = False
         have = 0
-        closed = settle(ext)
         if n:
             last = close()
             if last is not None:  # (both cannot be fixations: a new one opened by p has 1 < min samples)
                 return last
         return closed
 
-    def push(t: float, o_x: float, o_y: float, o_z: float, hx: float, hy: float, hz: float,
-             nx: float, ny: float, nz: float) -> Fixation | None:
-        nonlocal have, tq, qux, quy, quz, tp, pox, poy, poz, phx, phy, phz, pnx, pny, pnz, pux, puy, puz, ext
+    def push(*s: float) -> Fixation | None:
+        """``push(t, ox, oy, oz, hx, hy, hz, nx, ny, nz)``: one validated sample in H."""
+        nonlocal have, tq, qu, tp, pu, pend, cq, contig
+        nonlocal n, t_last, sx, sy, sz, ox, oy, oz, snx, sny, snz
+        t, o_x, o_y, o_z, hx, hy, hz, _, _, _ = s
         gx = hx - o_x
         gy = hy - o_y
         gz = hz - o_z
         g2 = gx * gx + gy * gy + gz * gz
-        inv = 1.0 / math.sqrt(g2) if g2 > 0.0 else 0.0
+        inv = 1.0 / sqrt(g2) if g2 > 0.0 else 0.0
         ux = gx * inv
         uy = gy * inv
         uz = gz * inv
         closed = None
-        new_ext = False
-        if have:
-            step = t - tp
-            if step > max_gap_s:
-                closed = end_chain()
+        if have == 2 and t - tp <= max_gap_s:
+            qx, qy, qz = qu
+            dx = ux - qx
+            dy = uy - qy
+            dz = uz - qz
+            a = w * (t - tq)
+            if dx * dx + dy * dy + dz * dz <= a * a:  # c_p: p is a fixation sample
+                if contig:  # the usual case, inlined: p continues the open fixation
+                    _, pox, poy, poz, phx, phy, phz, pnx, pny, pnz = pend
+                    n += 1.0
+                    sx += phx
+                    sy += phy
+                    sz += phz
+                    ox += pox
+                    oy += poy
+                    oz += poz
+                    snx += pnx
+                    sny += pny
+                    snz += pnz
+                    t_last = tp
+                else:
+                    closed = settle()
+                cq = True
             else:
-                slow = False
-                if have == 2:
-                    dx = ux - qux
-                    dy = uy - quy
-                    dz = uz - quz
-                    a = w * (t - tq)
-                    slow = dx * dx + dy * dy + dz * dz <= a * a
-                closed = settle(slow or ext)
-                if slow:
-                    dx = ux - pux
-                    dy = uy - puy
-                    dz = uz - puz
-                    a = w * step
-                    new_ext = dx * dx + dy * dy + dz * dz <= a * a
-                elif n and not contig and t - t_last > merge_gap_s:
-                    closed = close()  # (settle closed nothing: it only closes when it opens)
+                if arrived_slowly():
+                    closed = settle()
+                else:
+                    contig = False
+                    if n and t - t_last > merge_gap_s:
+                        closed = close()  # no later sample can join it
+                cq = False
+            tq = tp
+            qu = pu
+        elif have:
+            if t - tp > max_gap_s:
+                closed = end_chain()
+                have = 1
+            else:  # the chain's second sample: its first is never slow (no c), nor has ext
+                contig = False
+                if n and t - t_last > merge_gap_s:
+                    closed = close()
                 tq = tp
-                qux = pux
-                quy = puy
-                quz = puz
+                qu = pu
+                cq = False
                 have = 2
-        if not have:
+        else:
             have = 1
         tp = t
-        pox = o_x
-        poy = o_y
-        poz = o_z
-        phx = hx
-        phy = hy
-        phz = hz
-        pnx = nx
-        pny = ny
-        pnz = nz
-        pux = ux
-        puy = uy
-        puz = uz
-        ext = new_ext
+        pu = (ux, uy, uz)
+        pend = s
         return closed
 
     def gap(t: float) -> Fixation | None:

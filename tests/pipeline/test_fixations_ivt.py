@@ -87,10 +87,10 @@ def _pursuit(speed_deg_s: float, count: int = 40) -> list:
     return [sample(k * DT, (2.0 * math.sin(w * k * DT), 0.0, 2.0 * math.cos(w * k * DT))) for k in range(count)]
 
 
-@pytest.mark.parametrize("speed_deg_s, count", [(29.0, 39), (31.0, 0)])
-def test_threshold_on_the_angular_speed_of_the_gaze_direction(speed_deg_s, count):
-    # chord between directions 2 samples apart = 2 sin(w dt) <= 30 deg/s * 2 dt  <=>  w <= ~30 deg/s
-    rows, _, _, det = _stream(_pursuit(speed_deg_s))
+@pytest.mark.parametrize("factor, count", [(0.97, 39), (1.03, 0)])
+def test_threshold_on_the_angular_speed_of_the_gaze_direction(factor, count):
+    # chord between directions 2 samples apart = 2 sin(w dt) <= v * 2 dt  <=>  w <= v (to 1e-5)
+    rows, _, _, det = _stream(_pursuit(factor * IVT.fixation.velocity_deg_s))
     last = det.flush()
     assert (last.sample_count if last else 0) == count  # all but the chain's first sample
     assert _batch(rows, flush=True) == ([last] if last else [])
