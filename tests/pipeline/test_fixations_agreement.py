@@ -1,0 +1,95 @@
+"""benchmarks/fixation_agreement.py: the kappa formula by hand, a clean skip without data, and a
+run on a synthetic hand-coded directory (the real data are not in the repository)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import random
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bridge.codec import sample_to_wire
+
+from .pipeline_synth import gaze_session
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+@pytest.fixture(scope="module")
+def agreement():
+    import sys
+
+    sys.path.insert(0, str(BENCH))  # the script imports its sibling benchlib
+    try:
+        spec = importlib.util.spec_from_file_location("fixation_agreement", BENCH / "fixation_agreement.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod  # (dataclasses look their module up there)
+        spec.loader.exec_module(mod)
+        yield mod
+    finally:
+        sys.modules.pop("fixation_agreement", None)
+        sys.path.remove(str(BENCH))
+
+
+@pytest.mark.parametrize("a, b, kappa", [
+    ([1, 1, 0, 0], [1, 0, 0, 0], 0.5),  # p_o 3/4, p_e 1/2 * 1/4 + 1/2 * 3/4 = 1/2
+    ([1, 0, 1, 0], [1, 0, 1, 0], 1.0),
+    ([1, 0], [0, 1], -1.0),  # p_o 0, p_e 1/2
+    ([1, 1, 1], [1, 1, 1], 1.0),  # p_e = 1: full agreement
+    ([1, 1, 1, 0, 0, 0], [1, 1, 0, 1, 0, 0], 1.0 / 3.0),  # p_o 4/6, p_e 1/2
+])
+def test_cohen_kappa_by_hand(agreement, a, b, kappa):
+    assert agreement.cohen_kappa(np.array(a), np.array(b)) == pytest.approx(kappa)
+
+
+def test_span_labels_include_both_ends(agreement):
+    t = np.arange(10) / 60
+    assert agreement.span_labels(t, [(t[2], t[4]), (t[8], t[8])]).nonzero()[0].tolist() == [2, 3, 4, 8]
+
+
+def test_skips_cleanly_without_a_data_directory(agreement, tmp_path, capsys):
+    assert agreement.main([]) == 0
+    assert agreement.main([str(tmp_path / "missing")]) == 0
+    assert agreement.main([str(tmp_path)]) == 0  # a directory without recordings
+    out = capsys.readouterr().out
+    assert out.count("skipped") == 3
+
+
+def _write_recording(directory: Path, name: str, seed: int) -> None:
+    """Stares of 6-30 samples with 2 saccade samples between, unity frame; the 'coders' mark the
+    stares as fixations."""
+    rng = random.Random(seed)
+    counts = [rng.randint(6, 30) for _ in range(20)]
+    targets = [((rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), 0.67), (0.0, 0.0, -1.0), c) for c in counts]
+    samples = gaze_session(targets, rng=rng, noise_m=0.0005, saccade_samples=2, frame="unity")
+    truth = []
+    for k, c in enumerate(counts):
+        truth += ([0, 0] if k else []) + [1] * c
+    (directory / f"{name}.jsonl").write_text("".join(json.dumps(sample_to_wire(s)) + "\n" for s in samples))
+    (directory / f"{name}.labels.json").write_text(json.dumps(
+        {"t": [s.t_s for s in samples], "fixation": {"A": truth, "B": truth}}))
+
+
+def test_scores_a_synthetic_hand_coded_directory(agreement, tmp_path, monkeypatch, capsys):
+    data = tmp_path / "data"
+    data.mkdir()
+    for k in range(2):
+        _write_recording(data, f"rec{k}", seed=k)
+    results = tmp_path / "results.jsonl"
+    monkeypatch.setenv("GAZE_INSPECT_BENCH_RESULTS", str(results))
+    assert agreement.main([str(data)]) == 0
+    out = capsys.readouterr().out
+    assert "2 recordings, 4 recording-coder pairs" in out and "I-VT" in out
+    (line,) = [json.loads(x) for x in results.read_text().splitlines()]
+    f = line["figures"]
+    assert line["benchmark"] == "fixation_agreement" and f["pairs"] == 4
+    assert f["coders_kappa_mean"] == 1.0  # identical coders
+    for key in ("idt", "ivt"):
+        assert -1.0 <= f[f"{key}_kappa_min"] <= f[f"{key}_kappa_mean"] <= f[f"{key}_kappa_max"] <= 1.0
+        assert 0.0 < f[f"{key}_fixation_share"] < 1.0
+    # clean stares, fast saccades: the I-VT misses only each stare's landing sample (its central
+    # difference spans the saccade) -- 1 of ~18 samples, kappa ~0.77 with a 10 % saccade class
+    assert f["ivt_kappa_mean"] > 0.7
