@@ -273,5 +273,14 @@ PAPER = PipelineConfig(attention=AttentionConfig(msl_unit="m"))
 """The paper's Table I thresholds in metres (MSL 0.15 m inspecting, 0.50 m focusing), 2.86 deg,
 8 samples at 60 Hz, SF 1.5. Reaches inspecting only up to ~2.5 m (docs/evaluation.md)."""
 
-PRESETS: dict[str, PipelineConfig] = {"default": DEFAULT, "paper": PAPER}
+IVT = PipelineConfig(
+    fixation=FixationConfig(method="ivt"),
+    attention=AttentionConfig(inspecting_min_fr=0.85, inspecting_exit_min_fr=0.75, inspecting_min_mfd_s=0.27,
+                              inspecting_exit_min_mfd_s=0.24),
+)
+"""``DEFAULT`` with the velocity-threshold fixations and the inspecting thresholds re-derived for
+them: their fixations leave out the saccade samples, so FR reads ~0.06 lower and fixations
+~30 ms shorter than with I-DT on the same gaze (docs/pipeline.md)."""
+
+PRESETS: dict[str, PipelineConfig] = {"default": DEFAULT, "paper": PAPER, "ivt": IVT}
 """Named bases for ``from_dict`` / the ``[pipeline] preset = "..."`` TOML key."""

@@ -25,7 +25,7 @@ def test_default_compares_msl_as_visual_angle_and_presets_are_named():
     assert PipelineConfig() == DEFAULT and DEFAULT.attention.msl_unit == "deg"
     assert (DEFAULT.attention.inspecting_max_msl_deg, DEFAULT.attention.focusing_max_msl_deg) == (5.0, 18.4)
     assert DEFAULT == PAPER.__class__(attention=PAPER.attention.__class__(msl_unit="deg"))  # only the MSL form differs
-    assert PRESETS == {"default": DEFAULT, "paper": PAPER}
+    assert PRESETS == {"default": DEFAULT, "paper": PAPER, "ivt": PRESETS["ivt"]}  # ivt: tests/pipeline/test_fixations_ivt.py
 
 
 def test_from_dict_preset_is_the_base_the_other_keys_override():
@@ -33,7 +33,7 @@ def test_from_dict_preset_is_the_base_the_other_keys_override():
     cfg = PipelineConfig.from_dict({"preset": "paper", "attention": {"window_s": 4}, "collection": {"max_below_inspecting_s": 2}})
     assert cfg.attention.msl_unit == "m" and cfg.attention.window_s == 4.0  # the rest of the section from the preset
     assert cfg.collection.max_below_inspecting_s == 2.0
-    with pytest.raises(ValueError, match="preset must be one of 'default', 'paper'"):
+    with pytest.raises(ValueError, match="preset must be one of 'default', 'paper', 'ivt'"):
         PipelineConfig.from_dict({"preset": "papr"})
 
 
