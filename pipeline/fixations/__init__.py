@@ -12,17 +12,18 @@ import numpy as np
 
 from pipeline.config import PipelineConfig
 from pipeline.fixations import idt, ivt
-from pipeline.fixations.common import unit_normal
+from pipeline.fixations.common import StreamingDetector, unit_normal
 from pipeline.fixations.idt import FixationDetector
 from pipeline.fixations.ivt import VelocityFixationDetector
 from pipeline.types import Fixation
 
-__all__ = ["FixationDetector", "VelocityFixationDetector", "detect_fixations", "make_detector", "unit_normal"]
+__all__ = ["FixationDetector", "StreamingDetector", "VelocityFixationDetector", "detect_fixations", "make_detector",
+           "unit_normal"]
 
 _METHODS = {"idt": (FixationDetector, idt.detect_fixations), "ivt": (VelocityFixationDetector, ivt.detect_fixations)}
 
 
-def make_detector(config: PipelineConfig | None = None) -> FixationDetector | VelocityFixationDetector:
+def make_detector(config: PipelineConfig | None = None) -> StreamingDetector:
     """The streaming detector ``config.fixation.method`` names."""
     cfg = config or PipelineConfig()
     return _METHODS[cfg.fixation.method][0](cfg)

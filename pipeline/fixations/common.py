@@ -14,7 +14,34 @@ from pipeline.types import Fixation, Vec3
 
 open_candidate_tuple = tuple.__new__  # OpenCandidate(...) without NamedTuple's Python-level __new__
 
-__all__ = ["OpenCandidate", "fixations_from_sums", "open_candidate_tuple", "sphere_k2", "unit_normal"]
+__all__ = ["OpenCandidate", "StreamingDetector", "fixations_from_sums", "open_candidate_tuple", "running_fixation", "running_normal",
+           "running_open_candidate", "sphere_k2", "unit_normal"]
+
+
+class StreamingDetector:
+    """What a streaming detector offers the pipeline, as closures set by the subclass's
+    ``__init__`` (on the per-sample path a closure cell costs about half of a slot attribute):
+
+    - ``push(t, ox, oy, oz, hx, hy, hz, nx, ny, nz) -> Fixation | None``: add a validated gaze
+      point in H; the fixation it closed, if any;
+    - ``gap(t) -> Fixation | None``: stream time moved on without a gaze point;
+    - ``flush() -> Fixation | None``: end of stream, close the open candidate;
+    - ``open_candidate() -> OpenCandidate | None``: the open candidate once it counts as a
+      fixation (its minimum number of samples; SPEC section 5);
+    - ``open_normal() -> Vec3``: its unit mean normal (it must have a point).
+    """
+
+    __slots__ = ("push", "gap", "flush", "open_candidate", "open_normal", "_count", "_min")
+
+    @property
+    def n(self) -> int:
+        """Samples in the open candidate (0: none open)."""
+        return self._count()
+
+    @property
+    def open_qualifies(self) -> bool:
+        """True when the open candidate already has its minimum number of samples."""
+        return self._count() >= self._min
 
 
 def unit_normal(nx: float, ny: float, nz: float, centre: Vec3, origin: Vec3) -> Vec3:
@@ -27,6 +54,33 @@ def unit_normal(nx: float, ny: float, nz: float, centre: Vec3, origin: Vec3) -> 
     fx, fy, fz = origin[0] - centre[0], origin[1] - centre[1], origin[2] - centre[2]
     norm = math.sqrt(fx * fx + fy * fy + fz * fz)
     return (fx / norm, fy / norm, fz / norm) if norm > 0.0 else (0.0, 0.0, -1.0)
+
+
+def running_fixation(index: int, count: float, sx: float, sy: float, sz: float, ox: float, oy: float, oz: float,
+                     snx: float, sny: float, snz: float, t_first: float, t_last: float, dt: float) -> Fixation:
+    """A streaming detector's ``Fixation`` from its running sums (``count`` samples' hits,
+    eye origins and unit normals)."""
+    centre = (sx / count, sy / count, sz / count)
+    origin = (ox / count, oy / count, oz / count)
+    return Fixation(index, centre, unit_normal(snx, sny, snz, centre, origin), origin,
+                    t_first, t_last, (t_last - t_first) + dt, int(count))
+
+
+def running_open_candidate(n: float, sx: float, sy: float, sz: float, ox: float, oy: float, oz: float,
+                           t_first: float, t_last: float, dt: float) -> OpenCandidate:
+    """The open candidate (SPEC section 5) from a streaming detector's running sums."""
+    return open_candidate_tuple(OpenCandidate, (t_first, (t_last - t_first) + dt, (sx / n, sy / n, sz / n),
+                                                (ox / n, oy / n, oz / n)))
+
+
+def running_normal(n: float, sx: float, sy: float, sz: float, ox: float, oy: float, oz: float,
+                   snx: float, sny: float, snz: float) -> Vec3:
+    """The open candidate's unit mean normal (``unit_normal``; the centre and origin are only
+    built when the normals cancel out)."""
+    norm = math.sqrt(snx * snx + sny * sny + snz * snz)
+    if norm > 0.0:
+        return (snx / norm, sny / norm, snz / norm)
+    return unit_normal(snx, sny, snz, (sx / n, sy / n, sz / n), (ox / n, oy / n, oz / n))
 
 
 def sphere_k2(config: PipelineConfig) -> float:

@@ -18,49 +18,26 @@ the data, or an invalid stretch the pipeline saw through ``gap``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from pipeline.config import PipelineConfig
-from pipeline.fixations.common import OpenCandidate, fixations_from_sums, sphere_k2, unit_normal
-from pipeline.fixations.common import open_candidate_tuple as _open
+from pipeline.fixations.common import (OpenCandidate, StreamingDetector, fixations_from_sums, running_fixation,
+                                       running_normal, running_open_candidate, sphere_k2)
 from pipeline.types import Fixation, Vec3
 
 
-class FixationDetector:
-    """Streaming I-DT over validated samples in H. Memory: a handful of running sums.
+class FixationDetector(StreamingDetector):
+    """Streaming I-DT over validated samples in H (the interface: ``StreamingDetector``).
+    Memory: a handful of running sums. The closures make up a third of the detector's time in
+    CPython that slot attributes would cost."""
 
-    - ``push(t, ox, oy, oz, hx, hy, hz, nx, ny, nz) -> Fixation | None``: add a gaze point;
-      the fixation it closed, if any;
-    - ``gap(t) -> Fixation | None``: stream time moved on without a gaze point;
-    - ``flush() -> Fixation | None``: end of stream, close the open candidate;
-    - ``open_candidate() -> OpenCandidate | None``: the open candidate once it counts as a
-      fixation (``min_samples`` points; SPEC section 5);
-    - ``open_normal() -> Vec3``: its unit mean normal (it must have a point).
-
-    These are closures over the detector's state, set in ``__init__``: on the per-sample path
-    a closure cell costs about half of a slot attribute, a third of the detector's time in
-    CPython.
-    """
-
-    __slots__ = ("push", "gap", "flush", "open_candidate", "open_normal", "_count", "_min")
+    __slots__ = ()
 
     def __init__(self, config: PipelineConfig | None = None) -> None:
         cfg = config or PipelineConfig()
         self._min = cfg.fixation.min_samples
         (self.push, self.gap, self.flush, self.open_candidate, self.open_normal,
          self._count) = _detector(sphere_k2(cfg), cfg.fixation.max_gap_s, self._min, cfg.sample_interval_s)
-
-    @property
-    def n(self) -> int:
-        """Points in the open candidate (0: none open)."""
-        return self._count()
-
-    @property
-    def open_qualifies(self) -> bool:
-        """True when the open candidate already has ``min_samples`` points."""
-        return self._count() >= self._min
 
 
 def _detector(k2: float, max_gap_s: float, min_samples: int, dt: float):  # noqa: C901 - one closure set
@@ -84,12 +61,8 @@ def _detector(k2: float, max_gap_s: float, min_samples: int, dt: float):  # noqa
         n = 0.0
         if count < min_n:
             return None  # a saccade
-        centre = (sx / count, sy / count, sz / count)
-        origin = (ox / count, oy / count, oz / count)
-        fix = Fixation(index, centre, unit_normal(snx, sny, snz, centre, origin), origin,
-                        t_first, t_last, (t_last - t_first) + dt, int(count))
         index += 1
-        return fix
+        return running_fixation(index - 1, count, sx, sy, sz, ox, oy, oz, snx, sny, snz, t_first, t_last, dt)
 
     def push(t: float, pox: float, poy: float, poz: float, hx: float, hy: float, hz: float,
              nx: float, ny: float, nz: float) -> Fixation | None:
@@ -145,14 +118,10 @@ def _detector(k2: float, max_gap_s: float, min_samples: int, dt: float):  # noqa
     def open_candidate() -> OpenCandidate | None:
         if n < min_n:
             return None
-        return _open(OpenCandidate, (t_first, (t_last - t_first) + dt, (sx / n, sy / n, sz / n),
-                                     (ox / n, oy / n, oz / n)))
+        return running_open_candidate(n, sx, sy, sz, ox, oy, oz, t_first, t_last, dt)
 
     def open_normal() -> Vec3:
-        norm = math.sqrt(snx * snx + sny * sny + snz * snz)
-        if norm > 0.0:  # unit_normal's first case, without building the centre and origin
-            return (snx / norm, sny / norm, snz / norm)
-        return unit_normal(snx, sny, snz, (sx / n, sy / n, sz / n), (ox / n, oy / n, oz / n))
+        return running_normal(n, sx, sy, sz, ox, oy, oz, snx, sny, snz)
 
     def count() -> int:
         return int(n)

@@ -41,17 +41,16 @@ import math
 import numpy as np
 
 from pipeline.config import PipelineConfig
-from pipeline.fixations.common import OpenCandidate, fixations_from_sums, sphere_k2, unit_normal
-from pipeline.fixations.common import open_candidate_tuple as _open
+from pipeline.fixations.common import (OpenCandidate, StreamingDetector, fixations_from_sums, running_fixation,
+                                       running_normal, running_open_candidate, sphere_k2)
 from pipeline.types import Fixation, Vec3
 
 
-class VelocityFixationDetector:
-    """Streaming I-VT over validated samples in H, with the interface of ``FixationDetector``
-    (``push``, ``gap``, ``flush``, ``open_candidate``, ``open_normal``, ``n``,
-    ``open_qualifies``). Memory: the last two samples and the open fixation's running sums."""
+class VelocityFixationDetector(StreamingDetector):
+    """Streaming I-VT over validated samples in H (the interface: ``StreamingDetector``; ``n``
+    counts fixation samples). Memory: the last two samples and the open fixation's sums."""
 
-    __slots__ = ("push", "gap", "flush", "open_candidate", "open_normal", "_count", "_min")
+    __slots__ = ()
 
     def __init__(self, config: PipelineConfig | None = None) -> None:
         cfg = config or PipelineConfig()
@@ -60,16 +59,6 @@ class VelocityFixationDetector:
         (self.push, self.gap, self.flush, self.open_candidate, self.open_normal,
          self._count) = _detector(math.radians(f.velocity_deg_s), sphere_k2(cfg), f.max_gap_s, f.merge_gap_s,
                                   self._min, cfg.sample_interval_s)
-
-    @property
-    def n(self) -> int:
-        """Fixation samples in the open fixation (0: none open)."""
-        return self._count()
-
-    @property
-    def open_qualifies(self) -> bool:
-        """True when the open fixation already has ``ivt_min_samples`` samples."""
-        return self._count() >= self._min
 
 
 def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_samples: int,  # noqa: C901
@@ -101,12 +90,8 @@ def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_sam
         n = 0.0
         if count < min_n:
             return None
-        centre = (sx / count, sy / count, sz / count)
-        origin = (ox / count, oy / count, oz / count)
-        fix = Fixation(index, centre, unit_normal(snx, sny, snz, centre, origin), origin,
-                       t_first, t_last, (t_last - t_first) + dt, int(count))
         index += 1
-        return fix
+        return running_fixation(index - 1, count, sx, sy, sz, ox, oy, oz, snx, sny, snz, t_first, t_last, dt)
 
     def settle() -> Fixation | None:
         """The pending sample ``p`` is a fixation sample: add it to the open fixation, merge it
@@ -258,14 +243,10 @@ def _detector(w: float, k2: float, max_gap_s: float, merge_gap_s: float, min_sam
     def open_candidate() -> OpenCandidate | None:
         if n < min_n:
             return None
-        return _open(OpenCandidate, (t_first, (t_last - t_first) + dt, (sx / n, sy / n, sz / n),
-                                     (ox / n, oy / n, oz / n)))
+        return running_open_candidate(n, sx, sy, sz, ox, oy, oz, t_first, t_last, dt)
 
     def open_normal() -> Vec3:
-        norm = math.sqrt(snx * snx + sny * sny + snz * snz)
-        if norm > 0.0:
-            return (snx / norm, sny / norm, snz / norm)
-        return unit_normal(snx, sny, snz, (sx / n, sy / n, sz / n), (ox / n, oy / n, oz / n))
+        return running_normal(n, sx, sy, sz, ox, oy, oz, snx, sny, snz)
 
     def count() -> int:
         return int(n)
