@@ -10,7 +10,7 @@ one label per sample), e.g. a 60 Hz split of Andersson et al. (2017). Without th
 benchmark says so and exits 0 (the data are not part of the repository).
 
 Rows: the coders against each other; this project's I-DT and I-VT, run through the whole
-``Pipeline`` (validation, gaps) with ``[pipeline.fixation] method`` set; pymovements' I-DT and
+``Pipeline`` (validation, gaps): the default config and ``preset = "ivt"``; pymovements' I-DT and
 I-VT when the ``bench`` extra is installed, on 2D gaze angles (azimuth, elevation in degrees,
 NaN where invalid). A fixation covers the samples from its first to its last, both included.
 ``--noise-deg`` adds seeded Gaussian angular jitter of that RMS to every valid sample (rays
@@ -30,8 +30,7 @@ import numpy as np
 
 import benchlib
 from bridge.codec import decode_gaze
-from pipeline import Pipeline, PipelineConfig
-from pipeline.config import FixationConfig
+from pipeline import PRESETS, Pipeline, PipelineConfig
 from pipeline.events import FixationEvent
 from pipeline.types import GazeSample
 
@@ -194,13 +193,13 @@ def main(argv: list[str] | None = None) -> int:
         recs = recs[:2]
     noisy = [with_noise(r, args.noise_deg, args.seed + k) for k, r in enumerate(recs)]
     idt_cfg = PipelineConfig()
-    ivt_fix = dataclasses.replace(idt_cfg.fixation, method="ivt")
+    ivt_cfg = PRESETS["ivt"]
     if args.velocity_deg_s is not None:
-        ivt_fix = dataclasses.replace(ivt_fix, velocity_deg_s=args.velocity_deg_s)
-    ivt_cfg = dataclasses.replace(idt_cfg, fixation=ivt_fix)
-    f: FixationConfig = ivt_cfg.fixation
+        ivt_cfg = dataclasses.replace(ivt_cfg, fixation=dataclasses.replace(ivt_cfg.fixation,
+                                                                            velocity_deg_s=args.velocity_deg_s))
+    d, f = idt_cfg.fixation, ivt_cfg.fixation
     detectors = [
-        ("idt", f"this project I-DT {idt_cfg.fixation.diameter_deg:g} deg sphere, {idt_cfg.fixation.min_samples} samples",
+        ("idt", f"this project I-DT {d.diameter_deg:g} deg sphere, {d.min_samples} samples",
          lambda r: pipeline_labels(r, idt_cfg)),
         ("ivt", f"this project I-VT {f.velocity_deg_s:g} deg/s, {f.ivt_min_samples} samples, merge {f.merge_gap_s:g} s",
          lambda r: pipeline_labels(r, ivt_cfg)),

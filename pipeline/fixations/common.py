@@ -14,8 +14,8 @@ from pipeline.types import Fixation, Vec3
 
 open_candidate_tuple = tuple.__new__  # OpenCandidate(...) without NamedTuple's Python-level __new__
 
-__all__ = ["OpenCandidate", "StreamingDetector", "fixations_from_sums", "open_candidate_tuple", "running_fixation", "running_normal",
-           "running_open_candidate", "sphere_k2", "unit_normal"]
+__all__ = ["OpenCandidate", "StreamingDetector", "fixations_from_sums", "open_candidate_tuple", "running_fixation",
+           "running_normal", "running_open_candidate", "sphere_k2", "unit_normal"]
 
 
 class StreamingDetector:

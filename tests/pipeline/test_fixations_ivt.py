@@ -55,7 +55,8 @@ def test_method_picks_the_detector():
     assert isinstance(make_detector(IVT), VelocityFixationDetector)
     assert PipelineConfig.from_dict({"fixation": {"method": "ivt"}}).fixation.method == "ivt"
     preset = PipelineConfig.from_dict({"preset": "ivt"})  # with its re-derived inspecting thresholds
-    assert preset.fixation.method == "ivt" and preset.attention.inspecting_min_fr < PipelineConfig().attention.inspecting_min_fr
+    assert preset.fixation.method == "ivt"
+    assert preset.attention.inspecting_min_fr < PipelineConfig().attention.inspecting_min_fr
     with pytest.raises(ValueError, match="method = 'ivt2'"):
         PipelineConfig.from_dict({"fixation": {"method": "ivt2"}})
     with pytest.raises(ValueError, match="merge_gap_s"):
