@@ -27,7 +27,7 @@ import numpy as np
 import benchlib
 from pipeline import GazeSample, Pipeline, PipelineConfig
 from pipeline.config import FixationConfig
-from pipeline.fixations import detect_fixations
+from pipeline.fixations import detect_fixations, make_detector
 from pipeline.validation import check_sample
 
 DT = 1.0 / 60.0
@@ -140,7 +140,8 @@ def bench_latency(samples: list[GazeSample], cfg: PipelineConfig | None = None) 
             "p999_us": float(np.percentile(lat, 99.9)) / 1e3}
 
 
-def bench_batch(samples: list[GazeSample], repeat: int, cfg: PipelineConfig | None = None) -> tuple[float, int]:
+def validated_rows(samples: list[GazeSample]) -> list[tuple]:
+    """The accepted samples as the detectors get them: ``(t, origin, hit, normal)`` in H."""
     rows = []
     prev = -math.inf
     for s in samples:
@@ -148,6 +149,22 @@ def bench_batch(samples: list[GazeSample], repeat: int, cfg: PipelineConfig | No
         if r.__class__ is not str:
             prev = r[0]
             rows.append(r)
+    return rows
+
+
+def bench_detector(rows: list[tuple], repeat: int, cfg: PipelineConfig | None = None) -> float:
+    """Samples/s of the streaming fixation detector alone (``push`` per accepted sample)."""
+    best = math.inf
+    for _ in range(repeat):
+        push = make_detector(cfg).push
+        start = time.process_time()
+        for r in rows:
+            push(*r)
+        best = min(best, time.process_time() - start)
+    return len(rows) / best
+
+
+def bench_batch(rows: list[tuple], repeat: int, cfg: PipelineConfig | None = None) -> tuple[float, int]:
     a = np.array(rows)
     t, origin, hit, normal = a[:, 0].copy(), a[:, 1:4].copy(), a[:, 4:7].copy(), a[:, 7:10].copy()
     best = math.inf
@@ -214,10 +231,13 @@ def main() -> None:
     lat = bench_latency(samples[: min(n, 300_000)], cfg)
     print(f"  streaming per-sample wall time: p50 {lat['p50_us']:.2f} us, p99 {lat['p99_us']:.2f} us, "
           f"p99.9 {lat['p999_us']:.1f} us (timer overhead included)")
-    batch_rate, n_fix = bench_batch(samples, repeat, cfg)
+    rows = validated_rows(samples)
+    detector_rate = bench_detector(rows, repeat, cfg)
+    print(f"  streaming fixation detector alone ({args.method}): {detector_rate:,.0f} samples/s")
+    batch_rate, n_fix = bench_batch(rows, repeat, cfg)
     print(benchlib.target_line("batch detect_fixations", batch_rate, "samples/s", ">=", 1_000_000))
     print(f"  batch CPU time per sample: {1e6 / batch_rate:.3f} us")
-    del samples
+    del samples, rows
     gc.unfreeze()
     gc.collect()
     mem_n = 200_000 if args.quick else 1_000_000
@@ -234,7 +254,8 @@ def main() -> None:
           f"({in_defects / max(1, n_defects) / 1024:.1f} KiB each)")
     benchlib.record(
         "pipeline_throughput",
-        {"samples": n, "fixation_method": args.method, "streaming_samples_per_s": rate, "batch_samples_per_s": batch_rate,
+        {"samples": n, "fixation_method": args.method, "streaming_samples_per_s": rate,
+         "batch_samples_per_s": batch_rate, "detector_streaming_samples_per_s": detector_rate,
          "streaming_cpu_us_per_sample": 1e6 / rate, "batch_cpu_us_per_sample": 1e6 / batch_rate,
          "batch_fixations": n_fix, "streaming_p50_us": lat["p50_us"], "streaming_p99_us": lat["p99_us"],
          "rss_first_bytes": mem[0][1], "rss_last_bytes": mem[-1][1], "pipeline_held_bytes": held,
