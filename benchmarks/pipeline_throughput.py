@@ -100,7 +100,8 @@ def session(n: int, seed: int = 1, chunk: int = 100_000) -> Iterator[GazeSample]
             yield GazeSample(ti, o, d, h if v else None, nn if v else None, v)
 
 
-def bench_streaming(n: int, repeat: int, chunk: int = 10_000, cfg: PipelineConfig | None = None) -> tuple[float, Pipeline]:
+def bench_streaming(n: int, repeat: int, chunk: int = 10_000,
+                    cfg: PipelineConfig | None = None) -> tuple[float, Pipeline]:
     """Samples/s of ``Pipeline.push`` over an ``n``-sample session, best of ``repeat`` runs, in
     CPU time of this process (other load on the machine does not count against it).
 
