@@ -33,19 +33,59 @@ def inspection(scene: Any, participant: str = "P1", seed: int = 0, stop_when_fou
     return list(SimulatedInspector(scene, PRESETS[participant], seed=seed, stop_when_found=stop_when_found).samples("unity"))
 
 
+def demo_session() -> list[GazeSample]:
+    """The demo's inspection: the demo wall at the demo's distance (3.5 m), searched to the end
+    (not stopping when every defect is found), Unity wire frame."""
+    from sitl_fixtures.headset_sim import DEMO_WALL_DISTANCE_M
+    from sitl_fixtures.scenes import demo_scene
+
+    return inspection(demo_scene(DEMO_WALL_DISTANCE_M), stop_when_found=False)
+
+
 def trial_scene(k: int) -> Any:
-    """Scene ``k`` of a series: the Table III square on a wall 1 m ahead, moved to a new place
-    (x -3..3 m, up to 1 m up) so no two trials' defects merge as repeat looks."""
+    """Scene ``k`` of a series: the Table III square on a wall as far ahead as the demo's
+    (``DEMO_WALL_DISTANCE_M``, 3.5 m: the drone's 1.5 m standoff leaves the inspector their 2 m
+    keep-out), moved with the inspector to a new place (x -3..3 m, up to 1 m up) so no two
+    trials' defects merge as repeat looks."""
+    from sitl_fixtures.headset_sim import DEMO_WALL_DISTANCE_M
     from sitl_fixtures.scenes import placed, table3_shapes
 
     dx = -3.0 + 0.6 * (k % 11)
     dy = -0.5 * ((k // 11) % 3)
-    return placed(table3_shapes("small")[0], "wall", 1.0).transformed(0.0, (dx, dy, 0.0))
+    return placed(table3_shapes("small")[0], "wall", DEMO_WALL_DISTANCE_M).transformed(0.0, (dx, dy, 0.0))
+
+
+class Confirmer:
+    """The operator, as fast as can be: confirms each MR drone the bridge reports ``placed`` on
+    the headset's command key (the field's ``confirmation = "operator"`` gate), as a headset
+    app's button would. ``confirmed_at[defect_id]`` is the monotonic time of the put."""
+
+    def __init__(self, transport: Any, keys: Any, headset_id: str = HEADSET):
+        import json
+        import threading
+
+        self._json, self._lock = json, threading.Lock()
+        self.transport, self.command_key = transport, keys.headset(headset_id, "command")
+        self.confirmed_at: dict[int, float] = {}
+        transport.subscribe(keys.headset(headset_id, "mr_drone"), self._on_mr_drone)
+
+    def _on_mr_drone(self, sample: Any) -> None:
+        doc = self._json.loads(sample.payload.to_bytes())
+        did = doc.get("defect_id")
+        if doc.get("state") != "placed" or not isinstance(did, int):
+            return
+        with self._lock:
+            if did in self.confirmed_at:
+                return
+            self.confirmed_at[did] = time.monotonic()
+        command = {"v": 1, "id": f"bench-confirm-{did}", "command": "confirm", "defect_id": did}
+        self.transport.put(self.command_key, self._json.dumps(command).encode())
 
 
 def bridge_config(port: int, autopilot_url: str | None, journal: str, max_samples_per_s: float = 1e7) -> Any:
-    """A bridge config on ``tcp/127.0.0.1:port``: auto confirmation, no rate limit to speak of,
-    and, with an autopilot URL, one drone set up as the demo's (registration, envelope)."""
+    """A bridge config on ``tcp/127.0.0.1:port``: the demo's, so the field gates are on
+    (operator confirmation, the 2 m inspector keep-out), with no rate limit to speak of and,
+    with an autopilot URL, one drone set up as the demo's (registration, envelope)."""
     from bridge.config import RuntimeSettings
     from bridge.demo import demo_config
 
@@ -115,19 +155,19 @@ def pace(t0: float, i: int, rate_hz: float) -> None:
 
 def write_config(path: str, port: int, autopilot_url: str | None, journal: str) -> None:
     """The TOML file ``gaze-inspect run`` reads: the same setup as :func:`bridge_config`."""
-    from bridge.demo import DEMO_INSPECTOR_KEEPOUT_M, DEMO_MIN_HEIGHT_M, DEMO_REGISTRATION_T_M, DEMO_REGISTRATION_YAW_DEG
+    from bridge.demo import DEMO_MIN_HEIGHT_M, DEMO_REGISTRATION_YAW_DEG, demo_registration
 
     lines = [
         "[zenoh]", 'mode = "peer"', f'listen = ["tcp/127.0.0.1:{port}"]', "scouting_multicast = false", "",
         "[runtime]", "max_samples_per_s = 10000000.0", "burst_samples = 10000000", "queue_payloads = 4096", "max_headsets = 1000", "",
-        "[confirmation]", 'policy = "auto"', "",
+        "[confirmation]", 'policy = "operator"', "",  # the field gate (scale.py has no drone to confirm for)
     ]
     if autopilot_url:
-        t = ", ".join(str(v) for v in DEMO_REGISTRATION_T_M)
+        t = ", ".join(str(v) for v in demo_registration().translation_m)
         lines += [
             "[[drones]]", f'id = "{DRONE}"', 'adapter = "pymavlink"', f'url = "{autopilot_url}"', f'journal = "{journal}"', "",
             "[drones.registration]", f"yaw_deg = {DEMO_REGISTRATION_YAW_DEG}", f"translation_m = [{t}]", "",
-            "[drones.envelope]", f"min_height_m = {DEMO_MIN_HEIGHT_M}", f"inspector_keepout_m = {DEMO_INSPECTOR_KEEPOUT_M}", "",
+            "[drones.envelope]", f"min_height_m = {DEMO_MIN_HEIGHT_M}", "",  # the inspector keep-out: its default, on
             "[drones.mission]", "resume_journal = false", "",
         ]
     with open(path, "w", encoding="utf-8") as f:
@@ -194,35 +234,50 @@ def _try_open(open_session: Callable[[], Any]) -> Any:
 
 
 class HeadsetFleet:
-    """``n`` headsets, each putting one gaze sample a put at ``rate_hz`` from one session, all
-    replaying the same session (each into its own pipeline on the bridge); records put times."""
+    """``n`` headsets, each putting gaze at ``rate_hz`` (``batch`` samples a put), all replaying
+    the same session (each into its own pipeline on the bridge); records put times.
 
-    def __init__(self, transport: Any, keys: Any, n: int, samples: list[GazeSample], rate_hz: float = 60.0, batch: int = 1):
-        self.transport, self.n, self.samples, self.rate_hz, self.batch = transport, n, samples, rate_hz, batch
-        self.ids = [f"hl2-{i:03d}" for i in range(n)]
+    ``transport`` is one session for all the headsets, or a list of one session per headset
+    (real separate Zenoh sessions, as separate headset apps). A fleet can be a slice of a larger
+    one spread over processes: its headsets are ``first .. first + n - 1`` of ``total``, and the
+    puts of the whole fleet are spread evenly over each put interval."""
+
+    def __init__(self, transport: Any, keys: Any, n: int, samples: list[GazeSample], rate_hz: float = 60.0, batch: int = 1,
+                 first: int = 0, total: int | None = None):
+        self.transports = list(transport) if isinstance(transport, (list, tuple)) else [transport] * n
+        if len(self.transports) != n:
+            raise ValueError(f"{len(self.transports)} sessions for {n} headsets")
+        self.n, self.samples, self.rate_hz, self.batch = n, samples, rate_hz, batch
+        self.first, self.total = first, total or n
+        self.ids = [headset_id(first + i) for i in range(n)]
         self.gaze_keys = [keys.headset(h, "gaze") for h in self.ids]
         self.put_times: dict[tuple[str, float], float] = {}
 
-    def stream(self, seconds: float) -> int:
-        """Stream for ``seconds`` (or until the session ends); the number of samples put.
+    def stream(self, seconds: float, t0: float | None = None) -> int:
+        """Stream for ``seconds`` (or until the session ends) from monotonic ``t0`` (default now,
+        shared by the processes of one fleet); the number of samples put.
 
         Each put carries ``batch`` samples (a headset app sending every ``batch / rate`` s); the
         put time counts for all of them. The headsets are not in step: headset ``j`` puts
-        ``j / n`` of a put interval after headset 0, so the bridge sees an even stream of puts."""
+        ``j / total`` of a put interval after headset 0, so the bridge sees an even stream of puts."""
         from bridge.codec import encode_gaze
 
         count = min(len(self.samples), int(seconds * self.rate_hz)) // self.batch * self.batch
         groups = [self.samples[i : i + self.batch] for i in range(0, count, self.batch)]
         payloads = [encode_gaze(g) for g in groups]
-        t0 = time.monotonic()
-        puts_per_s = self.rate_hz / self.batch * self.n
-        k = 0
-        for group, payload in zip(groups, payloads):
-            for h, key in zip(self.ids, self.gaze_keys):
-                pace(t0 + (self.batch - 1) / self.rate_hz, k, puts_per_s)  # the batch's last sample is due
-                k += 1
+        t0 = time.monotonic() if t0 is None else t0
+        puts_per_s = self.rate_hz / self.batch * self.total
+        for g, (group, payload) in enumerate(zip(groups, payloads)):
+            for j, (h, key, transport) in enumerate(zip(self.ids, self.gaze_keys, self.transports)):
+                # the batch's last sample is due
+                pace(t0 + (self.batch - 1) / self.rate_hz, g * self.total + self.first + j, puts_per_s)
                 now = time.monotonic()
                 for s in group:
                     self.put_times[(h, s.t_s)] = now
-                self.transport.put(key, payload)
+                transport.put(key, payload)
         return count * self.n
+
+
+def headset_id(i: int) -> str:
+    """The benchmarks' id of headset ``i`` of a fleet."""
+    return f"hl2-{i:03d}"
