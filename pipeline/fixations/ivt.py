@@ -1,8 +1,8 @@
 """Velocity-threshold fixation identification (I-VT) on the 3D gaze direction, streaming and
 batch: ``[pipeline.fixation] method = "ivt"`` (docs/pipeline.md).
 
-Why: the paper's I-DT lets saccade samples that stay inside its sphere join a fixation (about
-90 % of samples end up in fixations where human coders mark 77 %), which pulls centres toward
+Why: the paper's I-DT lets saccade samples that stay inside its sphere join a fixation (on
+hand-coded recordings 89 % of samples end up in fixations where the coders mark 75 %), which pulls centres toward
 the saccade path and lengthens durations. A velocity test finds the saccades themselves.
 
 Per validated sample ``i`` in H, ``u_i`` is the unit gaze direction ``(hit - origin) / |hit - origin|``
@@ -13,7 +13,8 @@ consecutive ones are more than ``max_gap_s`` apart.
   with ``i-1`` and ``i+1`` in ``i``'s chain (so the first and last sample of a chain are never
   slow by this test). The chord ``|u - u'|`` is the angle between them to within 0.01 % below
   2 deg per sample. The central difference halves the per-sample noise of a backward one: with
-  HoloLens 2 precision (0.3 deg RMS) a 30 deg/s threshold is ~3.3 noise sigmas.
+  HoloLens 2 precision (0.3 deg RMS) its noise is ~9 deg/s RMS per axis, against the 25 deg/s
+  default (a sample-to-sample difference: 18 deg/s).
 - ``b_i`` (slow step in): ``|u_i - u_{i-1}|^2 <= (w (t_i - t_{i-1}))^2``.
 - Sample ``i`` is a fixation sample when ``c_i``, or ``c_{i-1}`` and ``b_i``: the last sample
   before a saccade fails ``c`` (its central difference spans the saccade's first step) but still
