@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
@@ -188,6 +189,9 @@ def test_the_pipeline_runs_the_configured_detector():
     rng = random.Random(5)
     targets = [((rng.uniform(-1, 1), rng.uniform(-1, 1), 2.0), (0.0, 0.0, -1.0), 20) for _ in range(30)]
     samples = gaze_session(targets, rng=rng, noise_m=0.003, saccade_samples=2, frame="unity")
+    # one invalid sample (bridged) and a 10-sample invalid stretch (a blink: ends the chain)
+    for k in [50] + list(range(300, 310)):
+        samples[k] = dataclasses.replace(samples[k], valid=False)
     p = Pipeline(IVT, frame="unity")
     events = p.push_batch(samples) + p.flush()
     got = [e.fixation for e in events if isinstance(e, FixationEvent)]
@@ -195,7 +199,8 @@ def test_the_pipeline_runs_the_configured_detector():
     prev = -math.inf
     for s in samples:
         r = check_sample(s, prev, -1.0, 1.0)
-        prev = r[0]
-        rows.append(r)
+        if not isinstance(r, str):
+            prev = r[0]
+            rows.append(r)
     assert got == _batch(np.array(rows), flush=True)
-    assert len(got) == 30
+    assert 30 <= len(got) <= 31  # the blink may split one stare
