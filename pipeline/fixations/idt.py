@@ -1,4 +1,5 @@
-"""3D dispersion-based fixation identification (I-DT), streaming and batch (SPEC section 4).
+"""3D dispersion-based fixation identification (I-DT), streaming and batch (SPEC section 4):
+the paper's detector, ``[pipeline.fixation] method = "idt"``.
 
 The test for a new hit point ``p`` against the open candidate (``n`` points, running sums ``S``
 of their hits and ``So`` of their eye origins) is the paper's ``|p - c| <= r`` with
@@ -17,67 +18,26 @@ the data, or an invalid stretch the pipeline saw through ``gap``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from pipeline.attention import OpenCandidate
 from pipeline.config import PipelineConfig
+from pipeline.fixations.common import (OpenCandidate, StreamingDetector, fixations_from_sums, running_fixation,
+                                       running_normal, running_open_candidate, sphere_k2)
 from pipeline.types import Fixation, Vec3
 
 
-_open = tuple.__new__  # OpenCandidate(...) without NamedTuple's Python-level __new__
+class FixationDetector(StreamingDetector):
+    """Streaming I-DT over validated samples in H (the interface: ``StreamingDetector``).
+    Memory: a handful of running sums. The closures make up a third of the detector's time in
+    CPython that slot attributes would cost."""
 
-
-def unit_normal(nx: float, ny: float, nz: float, centre: Vec3, origin: Vec3) -> Vec3:
-    """The normalised sum of a fixation's normals; if they cancel out (a mesh seen edge-on),
-    the direction from the centre toward the eye (the surface faces the viewer); if even that
-    is zero, -z."""
-    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if norm > 0.0:
-        return (nx / norm, ny / norm, nz / norm)
-    fx, fy, fz = origin[0] - centre[0], origin[1] - centre[1], origin[2] - centre[2]
-    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-    return (fx / norm, fy / norm, fz / norm) if norm > 0.0 else (0.0, 0.0, -1.0)
-
-
-def _k2(config: PipelineConfig) -> float:
-    return math.tan(math.radians(config.fixation.diameter_deg / 2.0)) ** 2
-
-
-class FixationDetector:
-    """Streaming I-DT over validated samples in H. Memory: a handful of running sums.
-
-    - ``push(t, ox, oy, oz, hx, hy, hz, nx, ny, nz) -> Fixation | None``: add a gaze point;
-      the fixation it closed, if any;
-    - ``gap(t) -> Fixation | None``: stream time moved on without a gaze point;
-    - ``flush() -> Fixation | None``: end of stream, close the open candidate;
-    - ``open_candidate() -> OpenCandidate | None``: the open candidate once it counts as a
-      fixation (``min_samples`` points; SPEC section 5);
-    - ``open_normal() -> Vec3``: its unit mean normal (it must have a point).
-
-    These are closures over the detector's state, set in ``__init__``: on the per-sample path
-    a closure cell costs about half of a slot attribute, a third of the detector's time in
-    CPython.
-    """
-
-    __slots__ = ("push", "gap", "flush", "open_candidate", "open_normal", "_count", "_min")
+    __slots__ = ()
 
     def __init__(self, config: PipelineConfig | None = None) -> None:
         cfg = config or PipelineConfig()
         self._min = cfg.fixation.min_samples
         (self.push, self.gap, self.flush, self.open_candidate, self.open_normal,
-         self._count) = _detector(_k2(cfg), cfg.fixation.max_gap_s, self._min, cfg.sample_interval_s)
-
-    @property
-    def n(self) -> int:
-        """Points in the open candidate (0: none open)."""
-        return self._count()
-
-    @property
-    def open_qualifies(self) -> bool:
-        """True when the open candidate already has ``min_samples`` points."""
-        return self._count() >= self._min
+         self._count) = _detector(sphere_k2(cfg), cfg.fixation.max_gap_s, self._min, cfg.sample_interval_s)
 
 
 def _detector(k2: float, max_gap_s: float, min_samples: int, dt: float):  # noqa: C901 - one closure set
@@ -101,12 +61,8 @@ def _detector(k2: float, max_gap_s: float, min_samples: int, dt: float):  # noqa
         n = 0.0
         if count < min_n:
             return None  # a saccade
-        centre = (sx / count, sy / count, sz / count)
-        origin = (ox / count, oy / count, oz / count)
-        fix = Fixation(index, centre, unit_normal(snx, sny, snz, centre, origin), origin,
-                        t_first, t_last, (t_last - t_first) + dt, int(count))
         index += 1
-        return fix
+        return running_fixation(index - 1, count, sx, sy, sz, ox, oy, oz, snx, sny, snz, t_first, t_last, dt)
 
     def push(t: float, pox: float, poy: float, poz: float, hx: float, hy: float, hz: float,
              nx: float, ny: float, nz: float) -> Fixation | None:
@@ -162,14 +118,10 @@ def _detector(k2: float, max_gap_s: float, min_samples: int, dt: float):  # noqa
     def open_candidate() -> OpenCandidate | None:
         if n < min_n:
             return None
-        return _open(OpenCandidate, (t_first, (t_last - t_first) + dt, (sx / n, sy / n, sz / n),
-                                     (ox / n, oy / n, oz / n)))
+        return running_open_candidate(n, sx, sy, sz, ox, oy, oz, t_first, t_last, dt)
 
     def open_normal() -> Vec3:
-        norm = math.sqrt(snx * snx + sny * sny + snz * snz)
-        if norm > 0.0:  # unit_normal's first case, without building the centre and origin
-            return (snx / norm, sny / norm, snz / norm)
-        return unit_normal(snx, sny, snz, (sx / n, sy / n, sz / n), (ox / n, oy / n, oz / n))
+        return running_normal(n, sx, sy, sz, ox, oy, oz, snx, sny, snz)
 
     def count() -> int:
         return int(n)
@@ -220,7 +172,7 @@ def detect_fixations(t: np.ndarray, origin: np.ndarray, hit: np.ndarray, normal:
     normal = np.asarray(normal, dtype=np.float64)
     if hit.shape != (n_samples, 3) or origin.shape != (n_samples, 3) or normal.shape != (n_samples, 3):
         raise ValueError("origin, hit and normal must be (N, 3) arrays matching t")
-    k2 = _k2(cfg)
+    k2 = sphere_k2(cfg)
     # Rows hx hy hz ox oy oz, padded so indices past the end can be read (and always break).
     x = np.zeros((6, n_samples + _ROUNDS + 1))
     x[0:3, :n_samples] = hit.T
@@ -369,17 +321,4 @@ def _fixations(t: np.ndarray, hit: np.ndarray, origin: np.ndarray, normal: np.nd
         m = int(np.searchsorted(-length, -r, side="left"))  # fixations with more than r samples
         sums[:m] += x[first[:m] + r]
     sums[order] = sums.copy()
-    nf = n.astype(np.float64)
-    centre = sums[:, 0:3] / nf[:, None]
-    mean_origin = sums[:, 3:6] / nf[:, None]
-    nx, ny, nz = sums[:, 6], sums[:, 7], sums[:, 8]
-    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = sums[:, 6:9] / norm[:, None]
-    for k in np.flatnonzero(~(norm > 0.0)).tolist():  # normals that cancel out: rare
-        unit[k] = unit_normal(0.0, 0.0, 0.0, tuple(centre[k].tolist()), tuple(mean_origin[k].tolist()))
-    t_start = t[starts]
-    t_end = t[ends - 1]
-    duration = (t_end - t_start) + cfg.sample_interval_s
-    return list(map(Fixation, range(len(n)), map(tuple, centre.tolist()), map(tuple, unit.tolist()),
-                    map(tuple, mean_origin.tolist()), t_start.tolist(), t_end.tolist(), duration.tolist(), n.tolist()))
+    return fixations_from_sums(sums, n, t[starts], t[ends - 1], cfg)
