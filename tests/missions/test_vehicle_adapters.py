@@ -201,8 +201,12 @@ def test_gimbal_set_and_read_back(fake_px4: FakePX4, connect_vehicle, adapter: s
     assert fake_px4.state().gimbal_primary_control == (245, 191)
     assert vehicle.set_gimbal(-10.0, 0.0).accepted  # control is taken once, angles any number of times
     assert wait_for(lambda: abs(fake_px4.state().gimbal_pitch_deg + 10.0) < 0.5, 3.0)
-    refused = vehicle.set_gimbal(-120.0, 0.0)  # outside the manager's pitch range
-    assert not refused.accepted
+    clamped = vehicle.set_gimbal(-60.0, 0.0)  # beyond what PX4's output reaches (MNT_RANGE_PITCH 90: +-45)
+    assert clamped.accepted  # PX4 accepts it ...
+    assert wait_for(lambda: abs(vehicle.state().gimbal_pitch_deg + 45.0) < 0.5, 3.0)  # ... and reports where it got
+    fake_px4.faults.reject_next(1000, MAV_RESULT_DENIED)  # MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+    refused = vehicle.set_gimbal(-20.0, 0.0)
+    assert (refused.accepted, refused.result) == (False, "DENIED")
 
 
 @pytest.mark.parametrize(
