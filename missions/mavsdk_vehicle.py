@@ -339,18 +339,20 @@ class MavsdkVehicle:
             return
         text = str(json.loads(msg.fields_json).get("text", "")).rstrip("\0")
         log.info("autopilot: %s", text)
-        with self._lock:
+        with self._changed:
             for texts in self._texts:
                 texts.append(text)
+            self._changed.notify_all()
 
     def _on_command_ack(self, msg: MavlinkMessage, _user) -> None:
         """The raw ACK: MAVSDK's action results fold TEMPORARILY_REJECTED into COMMAND_DENIED."""
         if msg.system_id != self.config.target_system:
             return
         f = json.loads(msg.fields_json)
-        with self._lock:
+        with self._changed:
             for acks in self._acks:
                 acks.append((int(f["command"]), int(f["result"]), msg.component_id))
+            self._changed.notify_all()
 
     def _on_home(self, msg: MavlinkMessage, _user) -> None:
         if self._from_autopilot(msg):
@@ -466,8 +468,13 @@ class MavsdkVehicle:
                 mavsdk_result = getattr(exc, "result", None)
                 result = "FAILED" if mavsdk_result is None else result_name(mavsdk_result)
                 detail = f"MAVSDK {mavsdk_result.name if mavsdk_result is not None else exc}"
-            if result != "ACCEPTED" and not texts:
-                time.sleep(REFUSAL_TEXT_GRACE_S)
+            if result != "ACCEPTED":
+                # the raw ACK and the STATUSTEXT come on MAVSDK's other threads and may trail its result
+                def explained() -> bool:
+                    return bool(texts) and (command is None or any(c == command for c, _, _ in acks))
+
+                with self._changed:
+                    self._changed.wait_for(explained, REFUSAL_TEXT_GRACE_S)
         finally:
             with self._lock:
                 self._texts.remove(texts)
