@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "bridge.commands.monitor",
     "bridge.commands.operator",
     "bridge.commands.headset_sim",
+    "bridge.commands.hl2_relay",
     "bridge.commands.fake_autopilot",
     "bridge.commands.register",
     "bridge.commands.report",

@@ -26,6 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout-s", type=float, default=180.0, metavar="S", help="give up after this long (default: 180)")
     p.add_argument("--out", metavar="DIR", help="write the session (session.jsonl) and the mission journal (journal.sqlite3) here")
     p.add_argument("--verbose", action="store_true", help="also show the components' own log lines")
+    p.add_argument("--headset", choices=["sim", "hl2ss"], default="sim", help="sim: the simulated headset on Zenoh; hl2ss: a fake HoloLens running hl2ss, through hl2-relay, confirming by voice (default: sim)")
     p.add_argument("--record", metavar="FILE.mcap", help="record the session (gaze, events, mission, telemetry, captures, and Foxglove 3D/map/log channels) to an MCAP file for replay/report/Foxglove")
     p.add_argument("--foxglove", metavar="[HOST:]PORT", help="serve a live Foxglove view (WebSocket; 3D scene, frames, track, map, log) here, e.g. 8765")
     p.set_defaults(run=run)
@@ -40,7 +41,11 @@ def run(args: argparse.Namespace) -> int:
     options = DemoOptions(
         adapter=args.adapter, seed=args.seed, speed=1.0 if args.realtime else args.speed,
         timeout_s=args.timeout_s, out_dir=args.out, camera=args.camera, record=args.record, foxglove=args.foxglove,
+        headset=args.headset,
     )  # fmt: skip
+    if args.foxglove and args.headset == "hl2ss":
+        print("gaze-inspect demo: --foxglove is not available with --headset hl2ss yet", file=sys.stderr)
+        return 2
     if args.foxglove:
         from bridge.foxglove import parse_host_port
 

@@ -81,6 +81,9 @@ def run(args: argparse.Namespace) -> int:
             live = serve_runtime(runtime, args.foxglove)
             log.info("foxglove live view on %s", live.url)
         runtime.start()
+        from bridge.hl2ss.relay import start_configured_relays  # headsets with source = "hl2ss"
+
+        relays = start_configured_relays(config, runtime.transport)
     except TransportError as e:
         log.error("zenoh error: %s", e)
         return 1
@@ -91,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
         while not stop.wait(1.0):
             pass
     finally:
+        for relay in relays:
+            relay.stop()
         runtime.stop()
         if recorder is not None:
             recorder.close()
