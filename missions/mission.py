@@ -174,6 +174,9 @@ class Mission:
         self._rtl_return_alt_m: float | None = None  # PX4's RTL_RETURN_ALT as read back (None: not yet)
         self._autopilot_ready_boot: int | None = None  # the boot whose RTL and geofence were set and checked
         self._autopilot_tried_s = -math.inf
+        # the configured gimbal pitch range, narrowed to what PX4's gimbal really reaches
+        # (its output is clamped to +-MNT_RANGE_PITCH / 2: +-45 deg by default)
+        self._gimbal_range_deg = (config.gimbal_pitch_min_deg, config.gimbal_pitch_max_deg)
         self._autopilot_last_problems: list[str] = []
 
     # ------------------------------------------------------------------ public API
@@ -616,6 +619,10 @@ class Mission:
                 problems.append(f"geofence upload refused: {result.result} {result.detail}".strip())
             set_param("GF_MAX_VER_DIST", env.max_height_m + env.autopilot_fence_margin_m)
             set_param("GF_ACTION", GEOFENCE_ACTIONS[env.geofence_action])
+        pitch_range = self.vehicle.get_param("MNT_RANGE_PITCH")
+        if pitch_range is not None and pitch_range > 0:
+            half = pitch_range / 2.0
+            self._gimbal_range_deg = (max(cfg.gimbal_pitch_min_deg, -half), min(cfg.gimbal_pitch_max_deg, half))
         rtl_alt, rtl_type = self.vehicle.get_param("RTL_RETURN_ALT"), self.vehicle.get_param("RTL_TYPE")
         if rtl_alt is None or rtl_type is None:
             problems.append("cannot read RTL_RETURN_ALT and RTL_TYPE: PX4's return to launch cannot be checked")
@@ -630,7 +637,9 @@ class Mission:
         if not problems:
             self._autopilot_ready_boot = vs.boot_count
             fence = f"; geofence {env.geofence_action} on leaving the envelope + {env.autopilot_fence_margin_m:g} m" if env.autopilot_geofence else ""
-            self._set_state(self._state, f"autopilot set up: RTL_RETURN_ALT {rtl_alt:g} m above home{fence}")
+            lo, hi = self._gimbal_range_deg
+            self._set_state(self._state, f"autopilot set up: RTL_RETURN_ALT {rtl_alt:g} m above home{fence}; "
+                                         f"gimbal pitch {lo:g} to {hi:g} deg")
         self._autopilot_last_problems = problems
         return problems
 
@@ -944,10 +953,7 @@ class Mission:
                               "reason": f"blocked by the keep-out: step back ({reason})"})
 
     def _vehicle_target(self, target: InspectionTarget) -> VehicleTarget:
-        cfg = self.config
-        return to_vehicle_target(
-            target, self.registration, (cfg.gimbal_pitch_min_deg, cfg.gimbal_pitch_max_deg), cfg.camera_offset_m
-        )
+        return to_vehicle_target(target, self.registration, self._gimbal_range_deg, self.config.camera_offset_m)
 
     def _return_to_launch(self, now: float, reason: str) -> None:
         """PX4's RTL, only when its path from here stays in the envelope and clear of every

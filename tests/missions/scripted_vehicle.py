@@ -49,7 +49,8 @@ class ScriptedVehicle:
     lock: threading.Lock = field(default_factory=threading.Lock)
     # PX4 v1.16's defaults of what the mission reads and writes; None = not answered
     params: dict = field(default_factory=lambda: {"RTL_RETURN_ALT": 60.0, "RTL_DESCEND_ALT": 30.0, "RTL_TYPE": 0.0,
-                                                  "GF_ACTION": 2.0, "GF_MAX_VER_DIST": 0.0})
+                                                  "GF_ACTION": 2.0, "GF_MAX_VER_DIST": 0.0,
+                                                  "MNT_RANGE_PITCH": 90.0})
     geofence: list | None = None
 
     def _call(self, name: str, *args) -> None:

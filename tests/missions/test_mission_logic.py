@@ -585,3 +585,19 @@ def test_an_operator_return_whose_path_passes_an_inspector_holds_instead(tmp_pat
     rig.mission.command("return")
     rig.run(1)
     assert "rtl" in rig.vehicle.names() and rig.mission.state == "RETURNING"
+
+
+def test_targets_beyond_px4s_gimbal_range_try_the_next_viewpoint(tmp_path):
+    """PX4 clamps its gimbal to +-MNT_RANGE_PITCH / 2 (+-45 deg by default) whatever it accepts: a
+    viewpoint looking 60 deg up is unreachable there, so its 40 deg alternative is flown."""
+    from missions.target import Viewpoint
+
+    rig = Rig(tmp_path)
+    steep = InspectionTarget(**{**wall_target(0, tilt=60.0).to_dict(),
+                                "alternatives": (Viewpoint((0.0, -3.0, 5.0), 0.0, 40.0, 3.0, 40.0, "oblique", "from below"),)})
+    assert rig.mission.submit(steep).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    active = _decisions(rig, "active")[0]
+    assert active["vehicle_target"]["gimbal_pitch_deg"] == 40.0 and active["viewpoint"] == "oblique"
+    assert "gimbal pitch -45 to 45 deg" in " ".join(e.data.get("reason", "") for e in rig.events if e.kind == "state")
