@@ -27,7 +27,9 @@ K = Keys()
 RATE_HZ = 60.0
 PHASE_S = 4.0
 RATE_LIMIT = 600.0  # samples/s per headset (the default: 10x a 60 Hz stream)
-P99_SLACK_S = 0.1  # 70 ms seen once with the load average at 5 on 2 cores
+# Scheduling noise on 2 shared cores where the flooder and two other test workers run too: 70 ms
+# was seen once at a load average of 5, 158 ms once in the full suite (-n 3) beside other flights.
+P99_SLACK_S = 0.25
 
 FLOODER = textwrap.dedent("""
     import sys, time

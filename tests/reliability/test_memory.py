@@ -54,6 +54,7 @@ def test_hostile_payloads_do_not_grow_memory(bridge):
         before = tracemalloc.get_traced_memory()[0]
         for r in range(3, 3 + ROUNDS):
             one_round(r)
+        time.sleep(0.2)  # as before the rounds: the lanes and the event publisher settle
         after = tracemalloc.get_traced_memory()[0]
     finally:
         tracemalloc.stop()
