@@ -14,6 +14,11 @@ Window conventions (the spec is silent; docs/pipeline.md):
 
 Hysteresis (not in the paper): once inspecting, the level is left only when the looser
 ``inspecting_exit_*`` limits are crossed (FR dips to ~0.89 across every saccade of a trace).
+
+A new look (not in the paper): when the gaze leaves a defect just estimated, ``restart`` empties
+the window (``Collector.look_ended``), so the level rises again on the new look's own
+fixations. From 3.5 m on, neighbouring defects are a few saccades apart and the window of one
+look would otherwise carry the level straight into the next.
 """
 
 from __future__ import annotations
@@ -129,6 +134,17 @@ class AttentionTracker:
         self._sum_dur += duration
         self._sum_m += sacc_m
         self._sum_deg += sacc_deg
+
+    def restart(self) -> None:
+        """A new look begins (the gaze left the defect just estimated): only the latest fixation
+        stays in the window, so the level has to rise again on the new look's fixations alone."""
+        last = self._last
+        self._window.clear()
+        self._sum_dur = self._sum_m = self._sum_deg = 0.0
+        self._level = "scanning"
+        if last is not None:
+            self._window.append(last)
+            self._sum_dur, self._sum_m, self._sum_deg = last[2], last[3], last[4]
 
     def compute(self, t_s: float, open_candidate: OpenCandidate | None) -> tuple[AttentionMetrics, AttentionLevel]:
         """Metrics and level at ``t_s``; ``open_candidate``: the open candidate if it qualifies."""

@@ -58,7 +58,7 @@ class Collector:
     """The open collection (at most one) and the defects estimated so far."""
 
     __slots__ = ("_cfg", "_armed", "_inspecting", "_below_since", "_t_start", "_centres", "_normals", "_hull",
-                 "_cvx", "_records", "_next_id", "dropped")
+                 "_cvx", "_records", "_next_id", "_watch", "_away", "_tan_leave", "_tan_leave_open", "dropped", "look_ended")
 
     def __init__(self, config: PipelineConfig | None = None, *, first_defect_id: int = 0) -> None:
         self._cfg = config or PipelineConfig()
@@ -72,7 +72,12 @@ class Collector:
         self._cvx: deque[float] = deque(maxlen=self._cfg.collection.history)
         self._records: dict[int, _Record] = {}
         self._next_id = first_defect_id
+        self._watch: _Record | None = None  # the defect just estimated, until the gaze leaves it
+        self._away: Fixation | None = None  # a fixation far outside the open collection, held
+        self._tan_leave = math.tan(math.radians(self._cfg.collection.look_end_margin_deg))
+        self._tan_leave_open = math.tan(math.radians(self._cfg.collection.collection_end_margin_deg))
         self.dropped = 0
+        self.look_ended = False  # the latest fixation ended a look (the pipeline restarts attention)
 
     @property
     def collecting(self) -> bool:
@@ -104,6 +109,7 @@ class Collector:
         elif t_start is None:
             if self._armed:
                 self._armed = False
+                self._watch = None
                 self._t_start = t_s
                 self._reset()
             return None
@@ -113,11 +119,47 @@ class Collector:
             return self._finish(t_s, "time_limit")
         return None
 
+    @staticmethod
+    def _left(fix: Fixation, distance_outside_m: float, tan_margin: float) -> bool:
+        """Whether ``fix`` lies more than the margin (a visual angle's tangent, seen from its eye) outside."""
+        return distance_outside_m > math.dist(fix.centre_m, fix.origin_m) * tan_margin
+
     def add(self, fix: Fixation, t_s: float) -> tuple[DefectEstimate, bool] | None:
         """A fixation closed; taken only while the level (at the latest recompute) is inspecting.
-        Returns ``(estimate, is_update)`` when Eq. 3 ends the collection."""
-        if self._t_start is None or not self._inspecting:
+        Returns ``(estimate, is_update)`` when Eq. 3 ends the collection, or when the look ends.
+
+        The look ends (``look_ended`` is then True until the next fixation) at a fixation more
+        than ``look_end_margin_deg`` outside the defect just estimated, or, for a collection that
+        could already have converged (``n >= history``), farther outside its hull than the hull's
+        extent plus ``collection_end_margin_deg``, twice in a row (one such fixation is held:
+        an interior look across a large defect, or a glance, comes back): that collection ends
+        with what it has (``end_reason = "look_ended"``), without the far fixations."""
+        self.look_ended = False
+        if self._t_start is None:
+            rec = self._watch
+            if rec is not None and self._left(fix, distance_to_hull(fix.centre_m, rec.estimate, rec.plane), self._tan_leave):
+                self._watch = None
+                self.look_ended = True
             return None
+        if not self._inspecting:
+            return None
+        hull = self._hull
+        if len(self._cvx) == self._cvx.maxlen and self._left(fix, hull.distance_outside(fix.centre_m) - hull.extent(),
+                                                             self._tan_leave_open):
+            if self._away is not None:  # the second far fixation in a row: the look has moved on
+                self.look_ended = True
+                return self._finish(t_s, "look_ended")
+            self._away = fix  # held: an interior look or a stray glance comes back
+            return None
+        away, self._away = self._away, None
+        if away is not None:
+            result = self._take(away, t_s)
+            if result is not None:
+                return result
+        return self._take(fix, t_s)
+
+    def _take(self, fix: Fixation, t_s: float) -> tuple[DefectEstimate, bool] | None:
+        """Collect ``fix``; Eq. 3 on the hull so far."""
         self._centres.append(fix.centre_m)
         self._normals.append(fix.normal)
         cvx = self._hull.add(fix.centre_m, fix.normal)
@@ -129,6 +171,7 @@ class Collector:
 
     def _reset(self) -> None:
         self._below_since = None
+        self._away = None
         self._centres = []
         self._normals = []
         self._hull = HullAreaTracker()
@@ -156,7 +199,7 @@ class Collector:
         self._reset()
         target = self._merge_target(est)
         if target is None:
-            self._records[est.defect_id] = _Record(est, centres, normals)
+            self._records[est.defect_id] = self._watch = _Record(est, centres, normals)
             self._next_id += 1
             return est, False
         union_c = np.concatenate([target.centres, centres])
@@ -166,7 +209,7 @@ class Collector:
                                  revision=old.revision + 1, t_s=t_s,
                                  collection_time_s=old.collection_time_s + elapsed, end_reason=reason)
         assert merged is not None  # a superset of points that span an area spans one
-        self._records[old.defect_id] = _Record(merged, union_c, union_n)
+        self._records[old.defect_id] = self._watch = _Record(merged, union_c, union_n)
         return merged, True
 
     def _merge_target(self, est: DefectEstimate) -> _Record | None:

@@ -47,10 +47,11 @@ class AttentionConfig:
     inspecting_exit_msl_factor: float = 1.2  # the inspecting MSL threshold times this (either unit)
     inspecting_exit_min_mfd_s: float = 0.270
     # "deg": compare the saccades' visual angle (seen from the eye) instead of metres
-    # (docs/evaluation.md, the MSL study). Focusing 18.4 deg is 0.5 m seen from 1.5 m.
+    # (docs/evaluation.md, the MSL study). Focusing 18.4 deg is 0.5 m seen from 1.5 m; inspecting
+    # 7.0 deg was chosen on the calibration split (docs/evaluation.md, "Calibration").
     msl_unit: MslUnit = "deg"
     focusing_max_msl_deg: float = 18.4
-    inspecting_max_msl_deg: float = 5.0
+    inspecting_max_msl_deg: float = 7.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +64,13 @@ class CollectionConfig:
     # Not in the paper (docs/pipeline.md): fixations are collected only at the inspecting level,
     # and a collection below inspecting for longer than this is dropped.
     max_below_inspecting_s: float = 1.0
+    # Not in the paper: after an estimate, a fixation this far (visual angle seen from its eye)
+    # outside the estimate's hull ends the look, and attention starts afresh (docs/pipeline.md).
+    look_end_margin_deg: float = 3.0
+    # ... and two fixations in a row farther outside the hull of an open collection that could
+    # already have converged (n >= history) than the hull's extent plus this end it with what it
+    # has (end_reason "look_ended"). Both margins chosen on the calibration split.
+    collection_end_margin_deg: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,6 +237,8 @@ def _check(c: PipelineConfig) -> None:
         "mr_drone.placed_hold_s": c.mr_drone.placed_hold_s,
         "collection.convergence_fraction": c.collection.convergence_fraction,
         "collection.max_below_inspecting_s": c.collection.max_below_inspecting_s,
+        "collection.look_end_margin_deg": c.collection.look_end_margin_deg,
+        "collection.collection_end_margin_deg": c.collection.collection_end_margin_deg,
         "attention.inspecting_exit_min_fr": c.attention.inspecting_exit_min_fr,
         "attention.inspecting_exit_msl_factor": c.attention.inspecting_exit_msl_factor,
         "attention.inspecting_exit_min_mfd_s": c.attention.inspecting_exit_min_mfd_s,
@@ -250,7 +260,7 @@ def _check(c: PipelineConfig) -> None:
 
 DEFAULT = PipelineConfig()
 """This project's defaults (``PipelineConfig()``): the paper's values except the MSL, compared as
-visual angle (``msl_unit = "deg"``, inspecting 5.0 deg, focusing 18.4 deg), which works at every
+visual angle (``msl_unit = "deg"``, inspecting 7.0 deg, focusing 18.4 deg), which works at every
 viewing distance (docs/evaluation.md)."""
 
 PAPER = PipelineConfig(attention=AttentionConfig(msl_unit="m"))

@@ -95,6 +95,8 @@ class Pipeline:
             events: list[Event] = [FixationEvent(fix)]
             self._attention_add(fix)
             result = self._collection_add(fix, t)
+            if self._collector.look_ended:  # the gaze left the defect: attention starts afresh
+                self._attention.restart()
         else:
             events = []
         open_candidate = self._open_candidate()

@@ -144,6 +144,36 @@ class HullAreaTracker:
         return self.area
 
 
+    def extent(self) -> float:
+        """The larger side of the hull's bounding box in the projection plane (0 without a hull)."""
+        hull = self._hull
+        if not hull:
+            return 0.0
+        xs, ys = zip(*hull)
+        return max(max(xs) - min(xs), max(ys) - min(ys))
+
+    def distance_outside(self, centre: Vec3) -> float:
+        """In-plane distance from ``centre`` to the hull so far (0 inside it or on it; inf when
+        there is no projection plane yet)."""
+        project2, hull = self._project2, self._hull
+        if project2 is None or not hull:
+            return math.inf
+        q = project2(centre)
+        if _inside(hull, q):
+            return 0.0
+        qx, qy = q
+        best = math.inf
+        x0, y0 = hull[-1]
+        for x1, y1 in hull:
+            ex, ey = x1 - x0, y1 - y0
+            e2 = ex * ex + ey * ey
+            u = ((qx - x0) * ex + (qy - y0) * ey) / e2 if e2 > 0.0 else 0.0
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+            best = min(best, math.hypot(qx - x0 - u * ex, qy - y0 - u * ey))
+            x0, y0 = x1, y1
+        return best
+
+
 def _projector(normal_sum: Sequence[float]):
     """``p -> (q_x, q_y)``: the first two rows of ``(Ry(theta_y) Rx(theta_x))^T p``."""
     theta_x, theta_y, _ = plane_angles(normal_sum)

@@ -5,10 +5,11 @@ The model has two parts, both documented with their sources in ``docs/simulated-
 - **Behaviour** (what the person looks at, and for how long): intended fixations planned from
   the scene in phases. SCANNING walks the inspection region in serpentine passes with 5-15 deg
   saccades and occasional large gaze shifts, glancing at distractors on the way; a defect that
-  comes within the detection radius is FOCUSED (a few 250-350 ms fixations near it, 2-5 deg
-  apart) and then INSPECTED (its outline traced with 300-450 ms fixations stepping a little
-  more than the I-DT sphere apart, a few times around, plus some interior looks). Saccade
-  durations follow the main sequence (21 ms + 2.2 ms/deg).
+  comes within the detection radius is FOCUSED (a few 260-330 ms fixations near it, 2-5 deg
+  apart) and then INSPECTED (its outline traced with scene-viewing fixations, mean 330 ms, and
+  saccades of 2.5-6.5 deg, a few times around, plus some interior looks). Saccade durations
+  follow the main sequence (21 ms + 2.2 ms/deg). Every value comes from eye-movement studies
+  or is a stated modelling choice, never from a pipeline parameter.
 - **Sensor** (what the eye tracker reports): the eye at the standing position with a small
   postural head sway, the gaze direction aimed at the current target and perturbed by a
   slowly varying bias (accuracy) plus per-sample jitter (precision), the hit point and normal
@@ -77,33 +78,40 @@ class InspectorParams:
     tracking_loss_per_min: float = 0.5
     tracking_loss_s: Range = (0.2, 0.8)
     head_sway_m: float = 0.01  # amplitude of each of the two sway sinusoids per axis, standing
-    # --- behaviour ---
-    scan_fixation_s: Range = (0.18, 0.275)  # visual search (Rayner 1998, 2009)
-    glance_fixation_s: Range = (0.14, 0.20)  # a glance at a distractor in passing
-    focus_fixation_s: Range = (0.25, 0.35)  # scene perception, near a candidate
-    inspect_fixation_s: Range = (0.30, 0.45)  # careful inspection of a defect
-    scan_saccade_deg: Range = (5.0, 15.0)
-    large_shift_prob: float = 0.08  # chance a scanning move is a large eye-head gaze shift
+    # --- behaviour (sources and modelling choices: docs/simulated-inspector.md, "Behaviour") ---
+    # None of these is derived from a pipeline parameter (I-DT sphere, Table I thresholds,
+    # collection limits): the inspector knows nothing of the pipeline.
+    scan_fixation_s: Range = (0.18, 0.275)  # visual search 180-275 ms (Rayner 1998, 2009)
+    glance_fixation_s: Range = (0.14, 0.20)  # a glance at a distractor in passing (choice)
+    focus_fixation_s: Range = (0.26, 0.33)  # scene perception 260-330 ms (Rayner 2009)
+    inspect_fixation_s: Range = (0.23, 0.43)  # scene viewing, mean 330 ms (Henderson & Hollingworth 1999)
+    scan_saccade_deg: Range = (5.0, 15.0)  # natural saccades mostly <= 15 deg (Bahill et al. 1975)
+    large_shift_prob: float = 0.08  # chance a scanning move is a large eye-head gaze shift (choice)
     large_shift_deg: Range = (20.0, 40.0)
-    scan_heading_sd_deg: float = 35.0  # how far a scanning saccade strays from the sweep line
-    scan_row_spacing_deg: float = 10.0  # spacing of the serpentine sweep lines
+    scan_heading_sd_deg: float = 35.0  # how far a scanning saccade strays from the sweep line (choice)
+    scan_row_spacing_deg: float = 10.0  # spacing of the serpentine sweep lines (choice)
     scan_passes: int = 2  # 1: rows only; 2: rows, then columns
-    detect_radius_deg: float = 6.0  # a defect this close to a fixation (beyond its own radius) is noticed
+    detect_radius_deg: float = 6.0  # a defect this close to a fixation (beyond its own radius) is noticed (choice)
     glance_radius_deg: float = 6.0
-    glance_prob: float = 0.5  # a nearby distractor draws a glance
-    check_prob: float = 0.15  # ... or a closer look (a short focusing episode)
+    glance_prob: float = 0.5  # a nearby distractor draws a glance (choice)
+    check_prob: float = 0.15  # ... or a closer look (a short focusing episode) (choice)
     focus_fixations: tuple[int, int] = (3, 6)
-    focus_saccade_deg: Range = (2.0, 5.0)
-    trace_step_deg: Range = (3.0, 4.0)  # just more than the 2.86 deg I-DT sphere
-    inspect_dwell_s: Range = (11.0, 14.0)  # open loop: how long a defect holds the eye (see docs)
-    min_trace_laps: float = 1.5  # thoroughness: at least this many times around the outline
+    focus_saccade_deg: Range = (2.0, 5.0)  # scene-perception saccades of ~4-5 deg (Rayner 2009)
+    # Tracing an outline: saccades of scene perception, mean 4-5 deg (Rayner 2009), here
+    # uniform 2.5-6.5 deg (mean 4.5 deg; the spread is a choice). ``trace_step_m`` instead
+    # (a metric alternative for the sensitivity grid): steps of that many metres on the surface.
+    trace_step_deg: Range = (2.5, 6.5)
+    trace_step_m: Range | None = None
+    inspect_dwell_s: Range = (9.0, 14.0)  # the paper's Table III collection times, 8.9-11.5 s mean (see docs)
+    min_trace_laps: float = 1.5  # thoroughness: at least this many times around the outline (choice)
     min_trace_fixations: int = 10
     interior_looks: tuple[int, int] = (2, 4)
-    aim_scatter_deg: float = 0.25  # where a look lands relative to the feature aimed at
+    aim_scatter_deg: float = 0.25  # where a look lands relative to the feature aimed at (choice)
     # --- reacting to the MR drone (feedback mode only) ---
-    patience_s: float = 4.0  # extra tracing after the own laps while the drone is not collecting
-    max_inspect_s: float = 30.0  # give up on a defect after this long
-    reaction_fixations: int = 1  # fixations still made after the drone is placed
+    # After their own dwell, they wait this long for the drone to be placed, then move on:
+    # ~10 s is the limit for keeping attention on a system's response (Miller 1968; Nielsen 1993).
+    patience_s: float = 10.0
+    reaction_fixations: int = 1  # fixations still made after the drone is placed (choice)
 
     def with_(self, **changes) -> InspectorParams:
         return replace(self, **changes)
@@ -112,14 +120,16 @@ class InspectorParams:
 PRESETS: dict[str, InspectorParams] = {
     # A careful default inspector.
     "P1": InspectorParams(),
-    # Quicker: shorter fixations, wider trace steps, fewer laps, checks fewer distractors.
+    # Quicker: shorter fixations, wider trace steps, fewer laps, checks fewer distractors
+    # (people differ stably in fixation duration and saccade size: Castelhano & Henderson 2008;
+    # the sizes of the differences are choices).
     "P2": InspectorParams(
         name="P2",
         scan_fixation_s=(0.18, 0.24),
         focus_fixation_s=(0.25, 0.32),
-        inspect_fixation_s=(0.30, 0.40),
-        trace_step_deg=(3.2, 4.2),
-        inspect_dwell_s=(10.0, 13.0),
+        inspect_fixation_s=(0.21, 0.39),
+        trace_step_deg=(3.0, 7.0),
+        inspect_dwell_s=(8.5, 12.5),
         min_trace_laps=1.3,
         check_prob=0.08,
         scan_row_spacing_deg=11.0,
@@ -128,9 +138,9 @@ PRESETS: dict[str, InspectorParams] = {
     "P3": InspectorParams(
         name="P3",
         scan_fixation_s=(0.20, 0.275),
-        inspect_fixation_s=(0.33, 0.45),
-        trace_step_deg=(3.0, 3.6),
-        inspect_dwell_s=(12.0, 16.0),
+        inspect_fixation_s=(0.25, 0.47),
+        trace_step_deg=(2.5, 6.0),
+        inspect_dwell_s=(10.0, 15.0),
         min_trace_laps=2.0,
         interior_looks=(3, 5),
         check_prob=0.25,
@@ -213,13 +223,11 @@ class _Feedback:
 
     def __init__(self) -> None:
         self.state = "hidden"
-        self.saw_collecting = False
         self.saw_placed = False
         self.target: Defect | None = None
 
     def notify(self, state: str, position_m=None) -> None:
         self.state = state
-        self.saw_collecting |= state == "collecting"
         if state == "placed" and (position_m is None or self._in_front(np.asarray(position_m, dtype=float))):
             self.saw_placed = True
 
@@ -233,7 +241,6 @@ class _Feedback:
 
     def reset(self, target: Defect) -> None:
         self.target = target
-        self.saw_collecting = self.state == "collecting"
         self.saw_placed = False
 
 
@@ -428,12 +435,11 @@ class _Planner:
             yield from self.fixate(surf.to_world(c_ab + off * min(1.0, reach / max(n, 1e-12))), p.focus_fixation_s, "focus")
 
     def inspect(self, index: int, d: Defect) -> Iterator[PlannedFixation]:
-        """Trace the outline in steps just over the I-DT sphere, with a few interior looks.
+        """Trace the outline in scene-perception saccades, with a few interior looks.
 
         Open loop the inspector looks for ``inspect_dwell_s`` and at least ``min_trace_laps``
-        times round. Watching the MR drone, they keep going while it is collecting until it is
-        placed (then ``reaction_fixations`` more), or give up ``patience_s`` after their own
-        dwell if it is not collecting, and after ``max_inspect_s`` in any case.
+        times round. Watching the MR drone, they stop ``reaction_fixations`` after it is placed
+        in front of the defect, or give up ``patience_s`` after their own dwell.
         """
         p, rng, fb = self.p, self.rng, self.fb
         self.begin("inspecting", index)
@@ -463,12 +469,17 @@ class _Planner:
                 after_placed += 1
                 if after_placed > p.reaction_fixations:
                     return
-            elif self.t - t0 > p.max_inspect_s:
+            elif self.t - own_done_at > p.patience_s:
                 return
-            elif not fb.saw_collecting and self.t - own_done_at > p.patience_s:
-                return
-            pos, dist = self._next_on_outline(pos, dirs, arc, perim, n, math.radians(_uniform(rng, p.trace_step_deg)))
+            pos, dist = self._next_on_outline(pos, dirs, arc, perim, n, self._trace_step_rad(dense[pos]))
             advanced += dist
+
+    def _trace_step_rad(self, at: np.ndarray) -> float:
+        """The next trace saccade's amplitude: ``trace_step_deg``, or ``trace_step_m`` seen from the eye."""
+        p = self.p
+        if p.trace_step_m is None:
+            return math.radians(_uniform(self.rng, p.trace_step_deg))
+        return math.atan2(_uniform(self.rng, p.trace_step_m), float(np.linalg.norm(at - self.eye)))
 
     @staticmethod
     def _next_on_outline(pos: int, dirs: np.ndarray, arc: np.ndarray, perim: float, n: int, step_rad: float) -> tuple[int, float]:

@@ -522,13 +522,17 @@ def _wall_scene(name: str, distance_m: float) -> tuple[Surface, Surface, ScanReg
     return w, f, ScanRegion("wall", (-1.75, 1.75), (-1.0, 1.0))
 
 
-def demo_scene() -> Scene:
-    """A 3.5 m x 2 m wall 1.5 m ahead with three 20-40 cm defects and a dozen distractors.
+def demo_scene(distance_m: float = 1.5) -> Scene:
+    """A 3.5 m x 2 m wall ``distance_m`` ahead (default 1.5 m) with three 20-40 cm defects and a
+    dozen distractors; the defects and distractors keep their places on the wall at any distance.
 
-    At this distance the paper's metric thresholds (MSL <= 0.15 m for inspecting) are reachable
-    by boundary tracing (a 3-4 deg step is 8-11 cm at 1.5 m, up to ~13 cm off to the side).
+    At 1.5 m the paper's metric thresholds (MSL <= 0.15 m for inspecting) are reachable by
+    boundary tracing; 3.5 m and 5 m are where a drone can pass between the inspector and the
+    wall (the distance table of ``gaze-inspect evaluate``).
     """
-    w, f, region = _wall_scene("demo", 1.5)
+    if not (math.isfinite(distance_m) and distance_m > 0):
+        raise ValueError(f"distance_m must be a positive finite number, got {distance_m!r}")
+    w, f, region = _wall_scene("demo", distance_m)
     defects = (
         Defect.on_surface(w, DefectShape("spall", "small", radial_blob(5, 10, 0.28) * 0.15), (-0.8, -0.45), 15.0, "spall"),
         Defect.on_surface(w, DefectShape("efflorescence", "small", ellipse(0.19, 0.10)), (0.1, 0.45), 25.0, "efflorescence"),
@@ -536,7 +540,7 @@ def demo_scene() -> Scene:
     )
     avoid = [(*d.outline_local_m.mean(axis=0), d.radius_m + 0.1) for d in defects]
     distractors = _scatter_distractors(np.random.default_rng(2024), w, 12, avoid, region)
-    return Scene("demo", (w, f), defects, distractors, region)
+    return Scene("demo" if distance_m == 1.5 else f"demo_{distance_m:g}m", (w, f), defects, distractors, region)
 
 
 def table2_scenes(distance_m: float = 1.5, seed: int = 2) -> tuple[Scene, Scene, Scene]:

@@ -1,9 +1,10 @@
 """``gaze-inspect evaluate``: the paper's Tables II and III re-run with simulated inspectors.
 
-Trials run closed loop (the inspectors see their MR drone) unless ``--open-loop``. Prints both
-tables in the paper's layout next to the paper's numbers, and the metric-vs-angular
-MSL study across distances; a progress bar on stderr while it runs; ``--out DIR`` writes JSON and
-CSV of every trial.
+Trials run closed loop (the inspectors see their MR drone) unless ``--open-loop``, on the test
+split of seeds and scenes unless ``--split calibration`` (where thresholds are chosen). Prints
+both tables in the paper's layout next to the paper's numbers, the metric-vs-angular MSL study
+across distances, the demo wall at 1.5 / 3.5 / 5 m, and with ``--sensitivity`` the inspector
+sensitivity grid; a progress bar on stderr while it runs; ``--out DIR`` writes JSON and CSV.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quick", action="store_true", help="a small subset of the trials (runs in CI in well under a minute)")
     p.add_argument("--out", metavar="DIR", help="write every trial as JSON and CSV into DIR")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="base seed of the simulated inspectors (default 0)")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="base seed of the Table II/III inspectors (default: the split's, 0 for test)")
     p.add_argument(
         "--msl-unit",
         choices=["m", "deg", "both"],
@@ -39,6 +41,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="inspectors that do not see the MR drone: each session planned up front and pushed "
         "as one batch (the earlier method; default: closed loop, they keep tracing until it is placed)",
+    )
+    p.add_argument(
+        "--split",
+        choices=["test", "calibration"],
+        default="test",
+        help="seeds and scenes: the test split (default; what is reported) or the calibration split "
+        "(where the pipeline's thresholds were chosen)",
+    )
+    p.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="also run the sensitivity grid: Table III trials of P1 with one factor changed (trace step "
+        "2-6 deg and in metres, fixation duration, eye-tracker accuracy 0.5-1.5 deg)",
     )
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: the number of CPUs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (it is shown only when stderr is a terminal)")
@@ -71,19 +86,35 @@ class ProgressBar:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sitl_fixtures.evaluation import EvaluationPlan, run_evaluation
-    from sitl_fixtures.evaluation_tables import format_msl_study, format_table2, format_table3, write_trials
+    from dataclasses import replace
+
+    from sitl_fixtures.evaluation import SENSITIVITY_CELLS, SPLITS, EvaluationPlan, distance_rows, run_evaluation, sensitivity_rows
+    from sitl_fixtures.evaluation_tables import (
+        format_distance_table,
+        format_msl_study,
+        format_sensitivity,
+        format_table2,
+        format_table3,
+        write_trials,
+    )
 
     units = ("m", "deg") if args.msl_unit == "both" else (args.msl_unit,)
     make = EvaluationPlan.quick if args.quick else EvaluationPlan.full
-    plan = make(args.seed, units, closed_loop=not args.open_loop)
+    plan = make(args.seed, units, closed_loop=not args.open_loop, split=args.split)
+    if args.sensitivity:
+        plan = replace(plan, sensitivity=SENSITIVITY_CELLS)
     progress = ProgressBar(sys.stderr, enabled=sys.stderr.isatty() and not args.no_progress)
     jobs = args.jobs or os.cpu_count() or 1
     result = run_evaluation(plan, progress=progress, jobs=jobs)
 
     out = sys.stdout
+    print(f"Reported on the {SPLITS[args.split].describe(plan.base_seed)}"
+          + ("" if args.seed is None else " (base seed overridden)") + ".", file=out)
+    print(f"Thresholds were chosen on the {SPLITS['calibration'].describe()}.", file=out)
+    print(file=out)
+    loop = ", open loop" if args.open_loop else ""
     for unit in units:
-        label = f"MSL in {'metres (paper)' if unit == 'm' else 'degrees'}" + (", open loop" if args.open_loop else "")
+        label = f"MSL in {'metres (paper)' if unit == 'm' else 'degrees'}{loop}, {args.split} split"
         print(format_table2(result.table2[unit], title=label), file=out)
         print(file=out)
         print(format_table3(result.table3[unit], title=label), file=out)
@@ -91,6 +122,14 @@ def run(args: argparse.Namespace) -> int:
     if len(units) > 1:
         print(format_msl_study(result.msl_study), file=out)
         print(result.recommendation, file=out)
+        print(file=out)
+    distances = distance_rows(result.distance_table)
+    if distances:
+        print(format_distance_table(distances, title=f"{args.split} split{loop}"), file=out)
+        print(file=out)
+    sensitivity = sensitivity_rows(result)
+    if sensitivity:
+        print(format_sensitivity(sensitivity, title=f"{args.split} split{loop}"), file=out)
     if args.out:
         for unit in units:
             write_trials(args.out, f"table2_msl_{unit}", result.table2[unit])
@@ -99,5 +138,9 @@ def run(args: argparse.Namespace) -> int:
                 write_trials(args.out, f"study_table2_msl_{unit}", result.study_table2[unit])
         if result.msl_study:
             write_trials(args.out, "msl_study", result.msl_study)
+        if result.distance_table:
+            write_trials(args.out, "distance_table", result.distance_table)
+        if sensitivity:
+            write_trials(args.out, "sensitivity", sensitivity)
         print(f"trials written to {args.out}", file=sys.stderr)
     return 0

@@ -17,7 +17,11 @@ def test_closed_loop_is_deterministic_and_finds_what_the_open_loop_loses():
 
     found_closed = sum(t.defects_found for t in closed.table2["deg"])
     found_open = sum(t.defects_found for t in opened.table2["deg"])
-    assert (found_open, found_closed) == (2, 6)  # of 6 present; the figures of this seed
+    present = sum(t.defects_present for t in closed.table2["deg"])
+    # documented (docs/evaluation.md): watching the drone, the inspector keeps tracing until it is
+    # placed, so every Table II defect at 1.5 m is found; open loop a look can be lost, never gained
+    assert found_closed == present == 6
+    assert found_open <= found_closed
     assert all(t.closed_loop for t in closed.table2["deg"] + closed.table3["deg"])
     assert not any(t.closed_loop for t in opened.table2["deg"] + opened.table3["deg"])
     assert sum(t.false_estimates for t in closed.table2["deg"]) == 0

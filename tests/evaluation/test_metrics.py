@@ -100,13 +100,92 @@ def test_trial_files_are_json_and_csv(tmp_path):
     assert len(lines) == 3 and "area_error_pct" in lines[0]
 
 
-def test_ground_truth_of_a_perfect_estimate_scores_zero():
-    from sitl_fixtures.evaluation import evaluation_config, score_estimate, true_estimate
+def _pipeline_estimate_of_outline(defect, camera):
+    """What the code under test makes of the true outline and normal (its vertices as fixations)."""
+    from pipeline.defect import estimate_defect
+
+    normals = np.repeat(defect.normal[None, :], len(defect.outline_m), axis=0)
+    return estimate_defect(defect.outline_m, normals, camera, defect_id=0, revision=0, t_s=0.0,
+                           collection_time_s=0.0, end_reason="test")
+
+
+def _hand_made_defects():
+    from sitl_fixtures.scenes import DefectShape, ellipse, placed, rectangle, table3_shapes
+
+    rect = DefectShape("rect", "small", rectangle(0.40, 0.10))
+    yield placed(rect, "wall", 2.0, rotation_deg=0.0)
+    yield placed(rect, "wall", 3.0, rotation_deg=30.0)
+    yield placed(rect, "wall", 2.0, rotation_deg=90.0).transformed(40.0, (1.0, 0.0, -2.0))
+    yield placed(DefectShape("tall", "small", rectangle(0.10, 0.60)), "wall", 1.5)  # height-limited framing
+    yield placed(DefectShape("ell", "small", ellipse(0.3, 0.1)), "ceiling", 2.0, rotation_deg=25.0)
+    yield placed(table3_shapes("small")[10], "ceiling", 1.5, rotation_deg=-60.0).transformed(-70.0)
+    yield placed(table3_shapes("large")[6], "wall", 4.0, rotation_deg=10.0)  # L: hull centroid != polygon's
+    yield placed(table3_shapes("small")[13], "ceiling", 3.0, rotation_deg=75.0)  # crescent
+
+
+def test_independent_true_pose_agrees_with_the_planner_on_hand_made_cases():
+    """The evaluation's ground truth (no pipeline.camera / pipeline.defect) and the code under test
+    agree on exact outlines; a planner bug would show as a disagreement, not cancel out."""
+    from sitl_fixtures.evaluation import evaluation_config
+    from sitl_fixtures.evaluation_truth import true_pose
+
+    for camera in (evaluation_config(None, "deg").camera, evaluation_config(None, "deg").camera.__class__()):
+        for scene in _hand_made_defects():
+            defect = scene.defects[0]
+            truth = true_pose(defect, scene.surface(defect.surface), camera)
+            est = _pipeline_estimate_of_outline(defect, camera)
+            assert truth.standoff_m == pytest.approx(est.pose.standoff_m, rel=1e-9), scene.name
+            assert truth.frame_width_m == pytest.approx(est.pose.frame_width_m, rel=1e-6, abs=1e-9), scene.name
+            assert truth.frame_height_m == pytest.approx(est.pose.frame_height_m, rel=1e-6, abs=1e-9), scene.name
+            assert np.allclose(truth.centre_m, est.centre_m, atol=1e-9), scene.name
+            assert np.allclose(truth.position_m, est.pose.position_m, atol=1e-9), scene.name
+            assert truth.tilt_deg == pytest.approx(est.pose.tilt_deg, abs=1e-9)
+            period = 180.0 if abs(truth.tilt_deg) >= 80.0 else 360.0  # on a ceiling pan is an axis
+            diff = (truth.pan_deg - est.pose.pan_deg) % period
+            assert min(diff, period - diff) == pytest.approx(0.0, abs=1e-6), scene.name
+
+
+def test_true_pose_by_hand_wall_and_ceiling():
+    """Hand-computed: a 0.4 x 0.1 m rectangle 2 m ahead, camera 70 x 43.3 deg, SF 1.5:
+    W/H = 4 > 16/9, so d = 1.5 * 0.2 / tan(35 deg) = 0.42844 m out along the normal (-z);
+    on a ceiling 1 m up the camera sits d below the centre, looking up."""
+    from pipeline.types import CameraModel
+    from sitl_fixtures.evaluation_truth import true_pose
+    from sitl_fixtures.scenes import DefectShape, placed, rectangle
+
+    cam = CameraModel(min_standoff_m=0.0)
+    rect = DefectShape("rect", "small", rectangle(0.40, 0.10))
+    wall = placed(rect, "wall", 2.0)
+    t = true_pose(wall.defects[0], wall.surface("wall"), cam)
+    d = 1.5 * 0.2 / math.tan(math.radians(35.0))
+    assert t.standoff_m == pytest.approx(d, rel=1e-12)
+    assert np.allclose(t.position_m, (0.0, 0.0, 2.0 - d), atol=1e-12)
+    assert (t.pan_deg, t.tilt_deg) == (pytest.approx(0.0, abs=1e-12), pytest.approx(0.0, abs=1e-12))
+    ceiling = placed(rect, "ceiling", 2.0, elevation_deg=30.0)  # 1 m above the eye, 1.732 m ahead
+    t = true_pose(ceiling.defects[0], ceiling.surface("ceiling"), cam)
+    assert t.tilt_deg == pytest.approx(90.0)
+    assert np.allclose(t.position_m, (0.0, -1.0 + d, math.sqrt(3.0)), atol=1e-9)
+
+
+def test_score_of_an_estimate_moved_by_hand():
+    """An estimate whose camera is 0.1 m too deep and 0.05 m to the side scores d_z = 10/d and
+    d_xy = 5/d (% of the true standoff d), and a hull 10 % too large dA = 10 %."""
+    from dataclasses import replace
+
+    from sitl_fixtures.evaluation import evaluation_config, score_estimate
+    from sitl_fixtures.evaluation_truth import true_pose
     from sitl_fixtures.scenes import placed, table3_shapes
 
-    cfg = evaluation_config(None, "deg")
-    truth = true_estimate(placed(table3_shapes("small")[0], "wall", 2.0).defects[0], cfg)
-    assert truth.area_m2 == pytest.approx(0.09, rel=1e-6)
-    assert np.allclose(truth.normal, (0.0, 0.0, -1.0))
-    scores = score_estimate(truth, truth)
-    assert all(v == pytest.approx(0.0, abs=1e-9) for v in scores.values())
+    camera = evaluation_config(None, "deg").camera
+    scene = placed(table3_shapes("small")[0], "wall", 2.0)
+    defect = scene.defects[0]
+    truth = true_pose(defect, scene.surface("wall"), camera)
+    est = _pipeline_estimate_of_outline(defect, camera)
+    x, y, z = truth.position_m
+    moved = replace(est, area_m2=defect.hull_area_m2 * 1.1,
+                    pose=replace(est.pose, position_m=(x + 0.05, y, z - 0.1)))  # the normal is -z: deeper is -z
+    scores = score_estimate(moved, defect, truth)
+    assert scores["area_error_pct"] == pytest.approx(10.0)
+    assert scores["depth_error_pct"] == pytest.approx(10.0 / truth.standoff_m)
+    assert scores["plane_error_pct"] == pytest.approx(5.0 / truth.standoff_m)
+    assert scores["normal_error_deg"] == pytest.approx(0.0, abs=1e-6)

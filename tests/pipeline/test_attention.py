@@ -72,7 +72,7 @@ def test_table_one_thresholds():
 
 def test_angular_msl():
     assert saccade_angle_deg((0.0, 0.0, 1.0), (0.1, 0.0, 1.0), (0.0, 0.0, 0.0)) == pytest.approx(math.degrees(math.atan(0.1)))
-    cfg = AttentionConfig(msl_unit="deg")
+    cfg = AttentionConfig(msl_unit="deg", inspecting_max_msl_deg=5.0)  # a threshold the hand-made case straddles
     assert classify(cfg, 0.95, 0.35, 9.0, 5.0) == "inspecting"  # metres ignored
     assert classify(cfg, 0.95, 0.35, 0.0, 6.0) == "focusing"
     tr = AttentionTracker(PipelineConfig(attention=cfg))

@@ -23,7 +23,7 @@ def test_paper_preset_holds_the_papers_numbers():
 
 def test_default_compares_msl_as_visual_angle_and_presets_are_named():
     assert PipelineConfig() == DEFAULT and DEFAULT.attention.msl_unit == "deg"
-    assert (DEFAULT.attention.inspecting_max_msl_deg, DEFAULT.attention.focusing_max_msl_deg) == (5.0, 18.4)
+    assert (DEFAULT.attention.inspecting_max_msl_deg, DEFAULT.attention.focusing_max_msl_deg) == (7.0, 18.4)
     assert DEFAULT == PAPER.__class__(attention=PAPER.attention.__class__(msl_unit="deg"))  # only the MSL form differs
     assert PRESETS == {"default": DEFAULT, "paper": PAPER}
 
