@@ -179,38 +179,36 @@ def format_msl_study(rows: Sequence[Mapping[str, Any]]) -> str:
 # --------------------------------------------------------------------------- distance table, sensitivity
 
 
+def _ruled(title: str, header: str, body: Iterable[str], width: int) -> str:
+    """A titled table: the header, a rule, the body lines, a rule."""
+    return "\n".join([title, header, "-" * width, *body, "-" * width])
+
+
 def format_distance_table(rows: Sequence[Mapping[str, Any]], title: str = "") -> str:
     """The demo wall at each distance: defects found, seeds with all found, stray estimates, dA."""
-    lines = [
-        "DISTANCE  The demo wall's 3 defects from farther away (P1, closed loop, pipeline defaults)"
-        + (f"  [{title}]" if title else ""),
-        f"{'dist (m)':>8}{'found':>10}{'all found':>12}{'stray':>7}{'dup.':>6}{'dA (%)':>15}  end reasons",
-        "-" * 90,
+    body = [
+        f"{r['distance_m']:>8.1f}{str(r['found']) + '/' + str(r['present']):>10}"
+        f"{str(r['seeds_all_found']) + '/' + str(r['seeds']):>12}{r['stray']:>7}{r['duplicates']:>6}"
+        f"{fmt_pm(*r['dA'], digits=1):>15}  " + ", ".join(f"{k} {v}" for k, v in r["end_reasons"].items())
+        for r in rows
     ]
-    for r in rows:
-        reasons = ", ".join(f"{k} {v}" for k, v in r["end_reasons"].items())
-        lines.append(
-            f"{r['distance_m']:>8.1f}{str(r['found']) + '/' + str(r['present']):>10}"
-            f"{str(r['seeds_all_found']) + '/' + str(r['seeds']):>12}{r['stray']:>7}{r['duplicates']:>6}"
-            f"{fmt_pm(*r['dA'], digits=1):>15}  {reasons}"
-        )
-    lines.append("-" * 90)
-    return "\n".join(lines)
+    return _ruled("DISTANCE  The demo wall's 3 defects from farther away (P1, closed loop, pipeline defaults)"
+                  + (f"  [{title}]" if title else ""),
+                  f"{'dist (m)':>8}{'found':>10}{'all found':>12}{'stray':>7}{'dup.':>6}{'dA (%)':>15}  end reasons",
+                  body, 90)
 
 
 def format_sensitivity(rows: Sequence[Mapping[str, Any]], title: str = "") -> str:
     """One row per sensitivity cell (P1 with one factor changed): Table III found and errors."""
-    lines = [
-        "SENSITIVITY  Table III trials with one inspector factor changed (P1, pipeline defaults)"
-        + (f"  [{title}]" if title else ""),
-        f"{'cell':<30}{'found':>10}{'dA (%)':>14}{'d_z (%)':>14}{'d_xy (%)':>14}{'false insp.':>13}",
-        "-" * 95,
+    body = [
+        f"{r['cell']:<30}{str(r['found']) + '/' + str(r['total']):>10}"
+        + "".join(f"{fmt_pm(*r[key]):>14}" for key in ("dA", "dz", "dxy")) + f"{r['false_inspecting']:>13}"
+        for r in rows
     ]
-    for r in rows:
-        cells = "".join(f"{fmt_pm(*r[key]):>14}" for key in ("dA", "dz", "dxy"))
-        lines.append(f"{r['cell']:<30}{str(r['found']) + '/' + str(r['total']):>10}{cells}{r['false_inspecting']:>13}")
-    lines.append("-" * 95)
-    return "\n".join(lines)
+    return _ruled("SENSITIVITY  Table III trials with one inspector factor changed (P1, pipeline defaults)"
+                  + (f"  [{title}]" if title else ""),
+                  f"{'cell':<30}{'found':>10}{'dA (%)':>14}{'d_z (%)':>14}{'d_xy (%)':>14}{'false insp.':>13}",
+                  body, 95)
 
 
 # --------------------------------------------------------------------------- trial files

@@ -189,3 +189,21 @@ def test_score_of_an_estimate_moved_by_hand():
     assert scores["depth_error_pct"] == pytest.approx(10.0 / truth.standoff_m)
     assert scores["plane_error_pct"] == pytest.approx(5.0 / truth.standoff_m)
     assert scores["normal_error_deg"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_distance_rows_and_table_from_hand_made_trials():
+    from sitl_fixtures.evaluation import DistanceTrial, distance_rows
+    from sitl_fixtures.evaluation_tables import format_distance_table
+
+    def trial(d, found, stray, errors, reasons):
+        return DistanceTrial("P1", d, 0, 3, found, stray, 0, tuple(errors), tuple(reasons), True)
+
+    rows = distance_rows([trial(3.5, 3, 0, (10.0, 20.0, 30.0), ("converged",) * 3),
+                          trial(3.5, 2, 1, (40.0, 0.0), ("converged", "look_ended")),
+                          trial(5.0, 3, 0, (5.0, 5.0, 5.0), ("look_ended",) * 3)])
+    assert [r["distance_m"] for r in rows] == [3.5, 5.0]
+    r = rows[0]
+    assert (r["found"], r["present"], r["seeds_all_found"], r["seeds"], r["stray"]) == (5, 6, 1, 2, 1)
+    assert r["dA"][0] == pytest.approx(20.0) and r["end_reasons"] == {"converged": 4, "look_ended": 1}
+    text = format_distance_table(rows)
+    assert "     3.5       5/6         1/2      1     0      20.0±15.8  converged 4, look_ended 1" in text

@@ -109,3 +109,22 @@ def test_once_inspecting_the_level_stays_until_the_looser_exit_limits():
     assert tr.compute(t, None)[1] == "inspecting"
     t = _trace(tr, t, 14, 0.45, 0.2, 0.01)
     assert tr.compute(t, None)[1] == "focusing"  # MSL 0.2 m > 1.2 x 0.15 m
+
+
+def test_restart_keeps_only_the_latest_fixation():
+    """A new look: FR, MFD and MSL from the last fixation alone, the level back to scanning."""
+    tr = AttentionTracker()
+    t = 0.0
+    for i in range(14):  # a steady trace: inspecting
+        tr.add(fix(i, t, 0.35, (0.05 * (i % 2), 0.0, 2.0)))
+        t += 0.35
+    _, level = tr.compute(t, None)
+    assert level == "inspecting"
+    tr.restart()
+    m, level = tr.compute(t, None)
+    assert level == "scanning" and m.fixation_count == 1
+    assert m.fixation_rate == pytest.approx(0.35 / 5.0) and m.mean_fixation_duration_s == pytest.approx(0.35)
+    assert m.mean_saccade_length_m == 0.0
+    tr.add(fix(14, t, 0.35, (0.0, 0.0, 2.0)))
+    m, _ = tr.compute(t + 0.35, None)
+    assert m.fixation_count == 2 and m.mean_saccade_length_m == pytest.approx(0.05)  # the saccade into it counts

@@ -170,3 +170,51 @@ def test_scanning_read_as_focusing_after_an_unconverged_look_no_longer_makes_a_h
     elsewhere = [(x + 1.0, y + 0.4, z) for x, y, z in CORNERS + INSIDE + INSIDE]
     _, (est, is_update) = run(c, fixations(elsewhere, t0=20.0), t_start=20.0)
     assert not is_update and est.area_m2 == pytest.approx(0.12)
+
+
+# --- a look ends when the gaze moves on (not in the paper; docs/pipeline.md) -----------------
+# Eye at the origin, fixations 2 m ahead: look_end_margin_deg 3 is 2 tan(3 deg) = 0.1048 m,
+# collection_end_margin_deg 1 is 0.0349 m beyond the hull's extent (0.4 m for CORNERS).
+
+
+def test_look_ends_at_the_first_fixation_beyond_the_margin_after_an_estimate():
+    c = Collector()
+    run(c, fixations(CORNERS + INSIDE + INSIDE))
+    near, far, farther = fixations([(0.28, 0.0, 2.0), (0.31, 0.0, 2.0), (0.6, 0.0, 2.0)], t0=20.0)
+    assert c.add(near, near.t_end_s) is None and not c.look_ended  # 0.08 m outside the hull
+    assert c.add(far, far.t_end_s) is None and c.look_ended  # 0.11 m outside: a new look
+    assert c.add(farther, farther.t_end_s) is None and not c.look_ended  # once
+
+
+def test_two_far_fixations_in_a_row_end_a_collection_with_what_it_has():
+    c = Collector()
+    c.on_level(0.0, "inspecting")
+    for f in fixations(CORNERS + INSIDE[:3]):  # cvx 0, 0, A/2, A, A, A, A: not converged yet
+        assert c.add(f, f.t_end_s) is None
+    # beyond the hull's extent (0.4 m) plus 0.035 m: 0.8 m and 0.9 m outside it
+    away, again = fixations([(1.0, 0.0, 2.0), (1.1, 0.0, 2.0)], t0=10.0)
+    assert c.add(away, away.t_end_s) is None and not c.look_ended and c.collecting  # held
+    est, is_update = c.add(again, again.t_end_s)
+    assert c.look_ended and not c.collecting and not is_update
+    assert est.end_reason == "look_ended" and est.fixation_count == 7 and est.area_m2 == pytest.approx(0.12)
+
+
+def test_one_far_fixation_that_comes_back_is_collected():
+    c = Collector()
+    c.on_level(0.0, "inspecting")
+    for f in fixations(CORNERS + INSIDE[:3]):
+        c.add(f, f.t_end_s)
+    away, back = fixations([(0.7, 0.0, 2.0), (0.0, 0.05, 2.0)], t0=10.0)  # an interior look across a big defect
+    assert c.add(away, away.t_end_s) is None and c.collecting
+    out = c.add(back, back.t_end_s)
+    assert not c.look_ended
+    assert out is None  # the held fixation joined: the hull grew, so Eq. 3 has not converged
+    assert c.collecting
+
+
+def test_a_far_fixation_before_eq3_could_end_is_just_collected():
+    c = Collector()
+    c.on_level(0.0, "inspecting")
+    first = fixations(CORNERS[:3] + [(1.0, 0.0, 2.0), (1.1, 0.0, 2.0)])  # fewer than history + 1 before them
+    assert all(c.add(f, f.t_end_s) is None for f in first)
+    assert c.collecting and not c.look_ended

@@ -259,3 +259,16 @@ def test_incremental_cvx_tracks_the_full_recomputation(seed, n, spread_deg):
         want = cvx_area(centres, tuple(np.sum(normals, axis=0).tolist()))
         # planes within 0.1 deg: areas within ~tan(angle to the points' plane) x 0.1 deg
         assert got == pytest.approx(want, rel=2e-3, abs=1e-12)
+
+
+def test_hull_tracker_distance_outside_and_extent_by_hand():
+    from pipeline.defect import HullAreaTracker
+
+    tracker = HullAreaTracker()
+    assert tracker.distance_outside((0.0, 0.0, 2.0)) == math.inf and tracker.extent() == 0.0
+    for p in [(-0.2, -0.15, 2.0), (0.2, -0.15, 2.0), (0.2, 0.15, 2.0), (-0.2, 0.15, 2.0)]:
+        tracker.add(p, (0.0, 0.0, -1.0))
+    assert tracker.extent() == pytest.approx(0.4)
+    assert tracker.distance_outside((0.0, 0.1, 2.0)) == 0.0
+    assert tracker.distance_outside((0.3, 0.0, 2.0)) == pytest.approx(0.1)
+    assert tracker.distance_outside((0.23, 0.19, 2.0)) == pytest.approx(0.05)  # off a corner: 3-4-5

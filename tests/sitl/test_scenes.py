@@ -166,3 +166,17 @@ def test_rigid_transform_moves_everything_and_hits_accordingly():
     ok = i0 >= 0
     np.testing.assert_allclose(h1[ok], h0[ok] @ r.T + t, atol=1e-9)
     np.testing.assert_allclose(n1[ok], n0[ok] @ r.T, atol=1e-12)
+
+
+def test_demo_scene_at_a_distance_keeps_the_wall_layout():
+    near, far = demo_scene(), demo_scene(5.0)
+    assert demo_scene(1.5).name == near.name == "demo" and far.name == "demo_5m"
+    assert far.surface("wall").centre_m[2] == pytest.approx(5.0)
+    for a, b in zip(near.defects, far.defects):
+        assert np.allclose(a.outline_local_m, b.outline_local_m)
+        assert np.allclose(b.centre_m - a.centre_m, (0.0, 0.0, 3.5))
+        assert b.hull_area_m2 == pytest.approx(a.hull_area_m2)
+    assert [d.centre_m[2] for d in far.distractors] == pytest.approx([5.0] * len(far.distractors))
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="distance_m"):
+            demo_scene(bad)
