@@ -34,7 +34,7 @@ import numpy as np
 
 from pipeline import Pipeline, PipelineConfig
 from pipeline.events import AttentionEvent, DefectEvent, Event, FixationEvent
-from pipeline.types import DefectEstimate
+from pipeline.types import CameraPose, DefectEstimate
 from sitl_fixtures.evaluation_metrics import (
     area_error_pct,
     drone_position_errors_pct,
@@ -274,10 +274,18 @@ def _phase_shares(inspector: SimulatedInspector, duration_s: float) -> dict[str,
     return out
 
 
+def pinhole_pose(est: DefectEstimate) -> CameraPose:
+    """The estimate's SPEC 8 pose: the one flown, or, when the keep-out moved the camera to another
+    viewpoint, the pinhole pose among the alternatives (the paper scores the pinhole framing)."""
+    if est.pose.viewpoint == "pinhole":
+        return est.pose
+    return next(p for p in est.alternatives if p.viewpoint == "pinhole")
+
+
 def score_estimate(est: DefectEstimate, defect: Defect, truth: TruePose) -> dict[str, float]:
     """dA (against the true hull area), d_z, d_xy (% of the true standoff) and the normal error
-    of an estimate, against the ground truth computed independently (``true_pose``)."""
-    d_z, d_xy = drone_position_errors_pct(est.pose.position_m, truth.position_m, defect.normal, truth.standoff_m)
+    of an estimate's pinhole pose, against the ground truth computed independently (``true_pose``)."""
+    d_z, d_xy = drone_position_errors_pct(pinhole_pose(est).position_m, truth.position_m, defect.normal, truth.standoff_m)
     cos = float(np.clip(np.dot(est.normal, defect.normal), -1.0, 1.0))
     return {
         "area_error_pct": area_error_pct(est.area_m2, defect.hull_area_m2),
@@ -306,7 +314,7 @@ def defect_trial(scene: Scene, shape_name: str, size: str, surface: str, distanc
         return DefectTrial(found=False, area_est_m2=nan, area_error_pct=nan, depth_error_pct=nan, plane_error_pct=nan,
                            standoff_est_m=nan, normal_error_deg=nan, collection_time_s=nan, end_reason="not_found", **common)
     est = max(matches, key=lambda e: e.fixation_count)
-    return DefectTrial(found=True, area_est_m2=est.area_m2, standoff_est_m=est.pose.standoff_m,
+    return DefectTrial(found=True, area_est_m2=est.area_m2, standoff_est_m=pinhole_pose(est).standoff_m,
                        collection_time_s=est.collection_time_s, end_reason=est.end_reason,
                        **score_estimate(est, defect, truth), **common)
 

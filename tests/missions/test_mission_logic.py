@@ -74,7 +74,8 @@ def test_three_targets_fly_in_order_and_are_captured(tmp_path):
     assert status["counts"]["done"] == 3 and status["state"] == "HOLDING"
     assert rig.journal.done_target_ids() == {"hl2/d0", "hl2/d1", "hl2/d2"}
     states = rig.states()
-    assert states[:6] == ["CONNECTING", "PREFLIGHT", "ARMING", "TAKEOFF", "HOLDING", "TRANSIT"]
+    changes = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
+    assert changes[:6] == ["CONNECTING", "PREFLIGHT", "ARMING", "TAKEOFF", "HOLDING", "TRANSIT"]
     assert states.count("CAPTURE") == 3 and states.count("SETTLE") == 3 and states.count("APPROACH") == 3
     captures = [e for e in rig.events if e.kind == "capture"]
     assert [c.data["target_id"] for c in captures] == ["hl2/d0", "hl2/d1", "hl2/d2"]
@@ -395,3 +396,192 @@ def test_transient_command_results_are_retried_refusals_are_not(tmp_path):
     denied.mission.start(run_thread=False)
     denied.run(2)
     assert denied.mission.state == "FAILED" and denied.vehicle.names().count("arm") == 1
+
+
+def test_settling_uses_the_window_mean_not_each_sample():
+    """A hover that wanders +-0.3 m about the target (beyond an instantaneous 0.2 m test) settles:
+    the window's mean position is within pos_tol_m; a mean 0.5 m off does not."""
+    from missions.mission import window_settled
+    from missions.target import VehicleTarget
+
+    cfg = MissionConfig(pos_tol_m=0.4, settle_speed_m_s=0.4, dwell_s=1.0, tick_hz=20.0)
+    vt = VehicleTarget("t", (5.0, 0.0, -3.0), 0.0, 0.0, 0.0, (5.0, 0.0, -3.0), (8.0, 0.0, -3.0), (-1.0, 0.0, 0.0))
+    from collections import deque
+
+    wander = deque((100.0 + 0.05 * k, (5.0 + (0.3 if k % 2 else -0.3), 0.0, -3.0), 0.2) for k in range(21))
+    settled, error, speed = window_settled(wander, 101.0, vt, cfg)
+    assert settled and error == pytest.approx(0.3 / 21) and speed == pytest.approx(0.2)
+    off = deque((100.0 + 0.05 * k, (5.5, 0.0, -3.0), 0.1) for k in range(21))
+    assert not window_settled(off, 101.0, vt, cfg)[0]
+    short = deque((100.6 + 0.05 * k, (5.0, 0.0, -3.0), 0.0) for k in range(9))
+    assert not window_settled(short, 101.0, vt, cfg)[0]  # 0.4 s of a 1 s window
+    fast = deque((100.0 + 0.05 * k, (5.0, 0.0, -3.0), 0.5) for k in range(21))
+    assert not window_settled(fast, 101.0, vt, cfg)[0]
+
+
+def test_a_target_that_does_not_settle_is_flown_again_then_failed_with_each_try_reported(tmp_path):
+    rig = Rig(tmp_path, settle_timeout_s=2.0, settle_tries=3)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(30, until=lambda: rig.mission.state == "SETTLE")
+    rig.vehicle.speed_m_s = 0.0  # the vehicle stops short of the target: it never settles
+    rig.vehicle.position = (4.0, 0.0, -3.0)
+    rig.run(30, until=lambda: rig.mission.status()["counts"]["failed"] == 1)
+    retries = [e.data for e in rig.events if e.kind == "target" and e.data.get("decision") == "retry"]
+    assert [r["try"] for r in retries] == [2, 3] and all(r["tries"] == 3 for r in retries)
+    failed = [e.data for e in rig.events if e.kind == "target" and e.data.get("decision") == "failed"]
+    assert len(failed) == 1 and "try 3 of 3" in failed[0]["reason"] and "mean position error 1.00 m" in failed[0]["reason"]
+    assert rig.states().count("APPROACH") == 3
+
+
+def test_heights_are_from_home_when_home_is_below_the_local_origin(tmp_path):
+    """Home at local down +0.6 m (PX4 after time on the ground): take-off completes at 4 m above
+    home (down -3.4), not at down -4, and the mission does not arm before home is known."""
+    rig = Rig(tmp_path)
+    rig.vehicle.home = None
+    rig.vehicle.position = (0.0, 0.0, 0.6)
+    assert rig.mission.submit(wall_target(0, height_m=3.0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(2)
+    assert rig.mission.state == "PREFLIGHT" and "home position unknown" in rig.warnings()
+    rig.vehicle.home = (0.0, 0.0, 0.6)
+    rig.run(20, until=lambda: "take-off complete" in [e.data.get("reason") for e in rig.events if e.kind == "state"])
+    assert 4.0 - 0.3 <= 0.6 - rig.vehicle.position[2] <= 4.0  # within takeoff_tol_m of 4 m above home
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    sps = [c[2][0] for c in rig.vehicle.calls if c[1] == "set_position_setpoint"]
+    assert min(p[2] for p in sps) == pytest.approx(0.6 - 4.0)  # transit at 4 m above home
+
+
+def _decisions(rig, name):
+    return [e.data for e in rig.events if e.kind == "target" and e.data.get("decision") == name]
+
+
+def _setpoints_clear_of(rig, eye_ned, radius=2.0, above=1.0):
+    """Every streamed setpoint outside the keep-out cylinder around ``eye_ned``."""
+    sps = [c[2][0] for c in rig.vehicle.calls if c[1] == "set_position_setpoint"]
+    inside = [p for p in sps if p[2] > eye_ned[2] - above and math.hypot(p[0] - eye_ned[0], p[1] - eye_ned[1]) < radius]
+    return not inside
+
+
+def test_a_target_blocked_by_the_inspector_waits_and_flies_once_they_step_back(tmp_path):
+    """The camera position (north 5, height 3) is 1 m from an inspector standing at north 4:
+    accepted but waiting ("blocked"), announced once; the drone holds; once the inspector walks
+    away (live position from the gaze), it flies and photographs it."""
+    rig = Rig(tmp_path)
+    rig.mission.update_inspector("hl2", (0.0, -2.5, 4.0))  # H (east, down, north): NED (4, 0, -2.5)
+    decision = rig.mission.submit(wall_target(0))
+    assert decision.accepted and "blocked by the keep-out" in decision.reason
+    rig.mission.start(run_thread=False)
+    rig.run(20)
+    assert rig.mission.state == "PREFLIGHT" and "waiting: hl2/d0 blocked by the keep-out" in rig.mission.status()["reason"]
+    assert len(_decisions(rig, "blocked")) == 1 and "arm" not in rig.vehicle.names()  # it does not take off for it
+    rig.mission.update_inspector("hl2", (0.0, -1.6, -5.0))  # steps back to north -5
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    assert rig.mission.status()["counts"]["done"] == 1
+    # In the air, a new target blocked by them waits in HOLDING; it flies once they leave again.
+    rig.mission.update_inspector("hl2", (2.0, -2.5, 4.0))
+    assert rig.mission.submit(wall_target(1, east_m=2.0)).accepted
+    rig.run(2)
+    assert rig.mission.state == "HOLDING" and "hl2/d1 blocked" in rig.mission.status()["reason"]
+    rig.mission.update_inspector("hl2", (0.0, -1.6, -5.0))
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 2)
+    assert rig.mission.status()["counts"]["done"] == 2
+
+
+def test_an_inspector_walking_into_the_path_makes_the_mission_hold_until_clear(tmp_path):
+    rig = Rig(tmp_path)
+    assert rig.mission.submit(wall_target(0, east_m=4.0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(30, until=lambda: rig.mission.state == "APPROACH")
+    rig.mission.update_inspector("hl2", (4.0, -2.5, 4.5))  # beside the approach leg (NED 4.5, 4, -2.5)
+    rig.run(0.2)
+    status = rig.mission.status()
+    assert status["state"] == "PAUSED" and status["paused_by"] == "keepout" and "inspector is in the way" in status["reason"]
+    frozen = len(rig.vehicle.setpoints)
+    held = {sp[1] for sp in rig.vehicle.setpoints[frozen - 1:]}
+    rig.run(2)
+    assert {sp[1] for sp in rig.vehicle.setpoints[frozen:]} <= held  # the setpoint does not move
+    assert _decisions(rig, "blocked")
+    rig.mission.update_inspector("hl2", (4.0, -1.6, -5.0))
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    assert rig.mission.status()["counts"]["done"] == 1
+
+
+def test_the_first_clear_alternative_viewpoint_is_flown_and_reported(tmp_path):
+    from missions.target import Viewpoint
+
+    rig = Rig(tmp_path)
+    side = Viewpoint((2.0, -3.0, 5.5), -30.0, 0.0, 3.0, 30.0, "oblique", "from the right")
+    target = InspectionTarget(**{**wall_target(0).to_dict(), "alternatives": (side,)})
+    rig.mission.update_inspector("hl2", (0.0, -2.5, 4.0))  # in front of the pinhole viewpoint
+    assert rig.mission.submit(target).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    active = _decisions(rig, "active")[0]
+    assert active["viewpoint"] == "oblique" and active["incidence_deg"] == 30.0
+    assert active["vehicle_target"]["position_ned_m"] == pytest.approx((5.5, 2.0, -3.0))
+    assert _setpoints_clear_of(rig, (4.0, 0.0, -2.5))
+
+
+def test_an_inspector_on_the_approach_gets_a_straight_descent_instead(tmp_path):
+    """Inspector 2.5 m behind the camera position: the approach points 1.5 and 0.75 m out are
+    inside the keep-out, the descent straight down to the viewpoint (2.5 m away) is not."""
+    rig = Rig(tmp_path)
+    rig.mission.update_inspector("hl2", (0.0, -2.5, 2.5))  # NED (2.5, 0, -2.5)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    assert rig.mission.status()["counts"]["done"] == 1
+    assert _setpoints_clear_of(rig, (2.5, 0.0, -2.5))
+
+
+def test_px4s_default_rtl_altitude_above_the_envelope_keeps_the_drone_on_the_ground(tmp_path):
+    """PX4 returns at RTL_RETURN_ALT = 60 m by default, above this envelope's 8 m: when the
+    autopilot does not take the mission's value the mission does not arm, and says why."""
+    rig = Rig(tmp_path)
+    rig.vehicle.set_param = lambda name, value: CommandResult("param", False, "DENIED", "locked")
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(2)
+    assert rig.mission.state == "PREFLIGHT" and "arm" not in rig.vehicle.names()
+    assert "RTL_RETURN_ALT = 4 was not taken: DENIED locked" in rig.warnings()
+    assert "RTL_RETURN_ALT 60.0 m" in rig.warnings() and "outside the band" in rig.warnings()
+
+
+def test_rtl_and_geofence_are_written_and_read_back_before_the_first_flight(tmp_path):
+    rig = Rig(tmp_path)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    v = rig.vehicle
+    assert v.params["RTL_RETURN_ALT"] == 4.0 and v.params["RTL_DESCEND_ALT"] == 4.0  # the transit altitude
+    assert v.params["GF_MAX_VER_DIST"] == ENVELOPE.max_height_m + ENVELOPE.autopilot_fence_margin_m
+    assert v.params["GF_ACTION"] == 2.0  # Hold
+    assert v.geofence == [(-12.0, -12.0), (14.0, -12.0), (14.0, 12.0), (-12.0, 12.0)]  # the box + 2 m
+    names = v.names()
+    assert names.index("upload_geofence") < names.index("arm") and names.index("get_param") < names.index("arm")
+    assert rig.mission.status()["counts"]["done"] == 1
+
+
+def test_an_rtl_other_than_straight_home_is_refused(tmp_path):
+    rig = Rig(tmp_path)
+    rig.vehicle.params["RTL_TYPE"] = 1.0
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(2)
+    assert "arm" not in rig.vehicle.names() and "RTL_TYPE = 1" in rig.warnings()
+
+
+def test_an_operator_return_whose_path_passes_an_inspector_holds_instead(tmp_path):
+    rig = Rig(tmp_path)
+    assert rig.mission.submit(wall_target(0)).accepted
+    rig.mission.start(run_thread=False)
+    rig.run(40, until=lambda: rig.mission.status()["counts"]["done"] == 1)
+    rig.mission.update_inspector("hl2", (0.0, -1.6, 0.5))  # standing 0.5 m from home: the descent passes them
+    rig.mission.command("return")
+    rig.run(1)
+    assert "rtl" not in rig.vehicle.names() and "RTL refused" in rig.warnings() and rig.mission.state == "HOLDING"
+    rig.mission.update_inspector("hl2", (0.0, -1.6, 6.0))
+    rig.mission.command("return")
+    rig.run(1)
+    assert "rtl" in rig.vehicle.names() and rig.mission.state == "RETURNING"

@@ -100,3 +100,85 @@ def test_report_of_a_jsonl_session_has_no_flight(tmp_path):
     md = files.markdown.read_text()
     assert "no flight in this session" in md and "1 malformed line(s)" in md
     assert md.count("## Defect D") == len(session.defects)
+
+
+def test_report_page_has_summary_captions_provenance_and_no_dead_link(session, tmp_path):
+    from html import escape as html_escape
+    from importlib.metadata import version
+
+    from bridge.reporting.document import DEFECT_COLUMNS, OMEGA_NOTE
+
+    files = write_report(session, tmp_path / "page", generated="2026-01-02 03:04 UTC")
+    html = files.html.read_text()
+    md = files.markdown.read_text()
+    assert "padding: 0 1.5em" in html  # room at the sides below the 1400 px column
+    # the summary table: a header and one row per defect
+    table = html.split("<table class='defects'>", 1)[1].split("</table>", 1)[0]
+    assert table.count("<tr>") == 1 + len(session.defects) and all(f"<th>{c}</th>" in table for c in DEFECT_COLUMNS[:3])
+    assert md.count("\n| D") == len(session.defects)
+    # a caption for every figure, and what Omega is
+    assert html.count("<figcaption>") == len(files.figures) and md.count("\n*") >= len(files.figures)
+    assert html_escape(OMEGA_NOTE) in html and OMEGA_NOTE in md
+    # the capture file is a path on the vehicle's camera: text, never a link
+    assert "<a " not in html and "href" not in html
+    for d in session.defects:
+        assert f"<code>{d.capture.file_url}</code>" in html and f"`{d.capture.file_url}`" in md
+    # when, by what, with what
+    assert "2026-01-02 03:04 UTC" in html and f"gaze-inspect {version('gaze-inspect')}" in html
+    assert "attention thresholds" in md and "confirmation policy | auto" in md
+
+
+def test_session_metadata_carries_the_envelope():
+    import json
+
+    from bridge.demo import demo_config
+    from bridge.recording import session_metadata
+
+    config = demo_config(7447, "udpin://127.0.0.1:9", "pymavlink", "journal.sqlite3", 1.0)
+    meta = session_metadata(config)
+    drone = config.drones[0]
+    assert json.loads(meta[f"envelope.{drone.id}"])["inspector_keepout_m"] == drone.envelope.inspector_keepout_m
+
+
+def test_true_outlines_pair_with_the_estimates_near_them(session):
+    from types import SimpleNamespace
+
+    from bridge.reporting import attach_truth
+    from sitl_fixtures.scenes import demo_scene
+
+    scene = demo_scene()  # the scene the recorded inspector searched (tests/reporting/helpers.py)
+    try:
+        assert attach_truth(session, scene) == len(session.defects)
+        for d in session.defects:
+            outline = np.asarray(d.true_outline_h)
+            truth = min(scene.defects, key=lambda t: float(np.linalg.norm(t.centre_m - np.asarray(d.centre_h))))
+            assert outline == pytest.approx(truth.outline_m)
+        # a true defect 5 m away pairs with nothing
+        far = SimpleNamespace(defects=[SimpleNamespace(centre_m=np.array([5.0, 0.0, 1.5]), radius_m=0.2,
+                                                       outline_m=np.zeros((3, 3)))])  # fmt: skip
+        for d in session.defects:
+            d.true_outline_h = None
+        assert attach_truth(session, far) == 0 and all(d.true_outline_h is None for d in session.defects)
+    finally:
+        for d in session.defects:
+            d.true_outline_h = None
+
+
+def test_report_unknown_truth_scene_is_one_line_and_exit_2(recorded_session, tmp_path, capsys):
+    from bridge.cli import main
+
+    assert main(["report", str(recorded_session["path"]), "--out", str(tmp_path / "r"), "--truth-scene", "nope",
+                 "--quiet"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("gaze-inspect report: ") and "nope" in err[0]
+
+
+def test_report_of_a_missing_or_non_mcap_file_is_one_line_and_exit_2(tmp_path, capsys):
+    from bridge.cli import main
+
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not mcap")
+    for path in (bad, tmp_path / "missing.mcap"):
+        assert main(["report", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+        err = capsys.readouterr().err.splitlines()
+        assert len(err) == 1 and str(path) in err[0]
