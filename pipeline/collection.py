@@ -133,7 +133,8 @@ class Collector:
         could already have converged (``n >= history``), farther outside its hull than the hull's
         extent plus ``collection_end_margin_deg``, twice in a row (one such fixation is held:
         an interior look across a large defect, or a glance, comes back): that collection ends
-        with what it has (``end_reason = "look_ended"``), without the far fixations."""
+        with what it has (``end_reason = "look_ended"``), without the far fixations, if its hull
+        had nearly settled (Eq. 3 with ``look_end_convergence_fraction``), else it is dropped."""
         self.look_ended = False
         if self._t_start is None:
             rec = self._watch
@@ -148,6 +149,11 @@ class Collector:
                                                              self._tan_leave_open):
             if self._away is not None:  # the second far fixation in a row: the look has moved on
                 self.look_ended = True
+                prev = self._cvx
+                cvx = prev[-1]
+                if not cvx - sum(prev) / len(prev) <= cvx * self._cfg.collection.look_end_convergence_fraction:
+                    self._drop()  # the hull was still growing: a passing look (a check), not a dwell
+                    return None
                 return self._finish(t_s, "look_ended")
             self._away = fix  # held: an interior look or a stray glance comes back
             return None

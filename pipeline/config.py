@@ -71,6 +71,8 @@ class CollectionConfig:
     # already have converged (n >= history) than the hull's extent plus this end it with what it
     # has (end_reason "look_ended"). Both margins chosen on the calibration split.
     collection_end_margin_deg: float = 1.0
+    # ... if its hull had nearly settled: Eq. 3 with this fraction instead of 1/100 (else dropped).
+    look_end_convergence_fraction: float = 0.2
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,6 +264,7 @@ def _check(c: PipelineConfig) -> None:
         "collection.max_below_inspecting_s": c.collection.max_below_inspecting_s,
         "collection.look_end_margin_deg": c.collection.look_end_margin_deg,
         "collection.collection_end_margin_deg": c.collection.collection_end_margin_deg,
+        "collection.look_end_convergence_fraction": c.collection.look_end_convergence_fraction,
         "attention.inspecting_exit_min_fr": c.attention.inspecting_exit_min_fr,
         "attention.inspecting_exit_msl_factor": c.attention.inspecting_exit_msl_factor,
         "attention.inspecting_exit_min_mfd_s": c.attention.inspecting_exit_min_mfd_s,

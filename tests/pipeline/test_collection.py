@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from pipeline.collection import Collector, distance_to_hull
@@ -218,3 +220,17 @@ def test_a_far_fixation_before_eq3_could_end_is_just_collected():
     first = fixations(CORNERS[:3] + [(1.0, 0.0, 2.0), (1.1, 0.0, 2.0)])  # fewer than history + 1 before them
     assert all(c.add(f, f.t_end_s) is None for f in first)
     assert c.collecting and not c.look_ended
+
+
+def test_a_look_that_moves_on_while_its_hull_still_grows_is_dropped():
+    """A passing look (checking a stain, say) has no settled hull: no estimate, a drop."""
+    c = Collector()
+    c.on_level(0.0, "inspecting")
+    spiral = [(0.02 * (k + 1) * math.cos(k * math.pi / 2), 0.02 * (k + 1) * math.sin(k * math.pi / 2), 2.0)
+              for k in range(7)]  # every fixation widens the hull by far more than 20 %
+    for f in fixations(spiral):
+        assert c.add(f, f.t_end_s) is None
+    away, again = fixations([(1.0, 0.0, 2.0), (1.1, 0.0, 2.0)], t0=10.0)
+    assert c.add(away, away.t_end_s) is None
+    assert c.add(again, again.t_end_s) is None
+    assert c.look_ended and not c.collecting and c.dropped == 1 and c.defects == {}
