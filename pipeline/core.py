@@ -35,7 +35,7 @@ class Pipeline:
     __slots__ = ("config", "frame", "push", "_flush", "_stream_state", "_detector", "_attention", "_collector",
                  "_drone", "_open_candidate", "_attention_add", "_attention_compute", "_collection_add",
                  "_collection_level", "_started", "_rejected", "_fixations", "_defect_updates", "_level", "_metrics",
-                 "_last_fix", "_estimates")
+                 "_last_fix", "_estimates", "_restart_due")
 
     push: Callable[[GazeSample], list[Event]]
     """``push(sample)``: one sample (``GazeSample`` in this pipeline's wire frame); the events it
@@ -67,6 +67,7 @@ class Pipeline:
         self._metrics: AttentionMetrics | None = None
         self._last_fix: Fixation | None = None
         self._estimates: dict[int, DefectEstimate] = {}  # latest of each defect, with its viewpoint
+        self._restart_due = False  # a look ended with an estimate: attention restarts after it is out
         self.push, self._flush, self._stream_state = _sample_path(self, 1.0 / cfg.attention.update_rate_hz)
 
     def push_batch(self, samples: Iterable[GazeSample]) -> list[Event]:
@@ -97,9 +98,15 @@ class Pipeline:
             self._last_fix = fix
             events: list[Event] = [FixationEvent(fix)]
             self._attention_add(fix)
-            result = self._collection_add(fix, t)
-            if self._collector.look_ended:  # the gaze left the defect: attention starts afresh
+            if self._restart_due:
+                self._restart_due = False
                 self._attention.restart()
+            result = self._collection_add(fix, t)
+            if self._collector.look_ended:  # the gaze left the defect: attention starts afresh,
+                if result is None:  # at once, or after the estimate that ended the look is out
+                    self._attention.restart()
+                else:
+                    self._restart_due = True
         else:
             events = []
         open_candidate = self._open_candidate()

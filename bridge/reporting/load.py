@@ -177,10 +177,13 @@ class _Collection:
         elif self.armed and not self.open:
             self.armed, self.open, self.fixations, self.t_open_s = False, True, [], t_s
 
-    def take(self, count: int) -> list[Vec3]:
+    def take(self, count: int, skip_last: int = 0) -> list[Vec3]:
         """The fixations of the collection that just ended (the last ``count`` of them: a
-        collection the pipeline dropped silently, for lack of area, left older ones here)."""
-        taken = self.fixations[-count:] if count > 0 else list(self.fixations)
+        collection the pipeline dropped silently, for lack of area, left older ones here), before
+        the ``skip_last`` newest (a collection ended by the look moving on leaves out the two far
+        fixations that ended it: ``end_reason = "look_ended"``)."""
+        pool = self.fixations[: len(self.fixations) - skip_last] if skip_last else self.fixations
+        taken = pool[-count:] if count > 0 else list(pool)
         self.open, self.fixations = False, []
         return taken
 
@@ -246,7 +249,8 @@ class _Builder:
             self._collection.take(0)
             origin = "payload"
         else:
-            new = self._collection.take(count - len(self._collected.get(did, [])) if doc.get("is_update") else count)
+            skip = 2 if doc.get("end_reason") == "look_ended" else 0
+            new = self._collection.take(count - len(self._collected.get(did, [])) if doc.get("is_update") else count, skip)
             collected = (self._collected.get(did, []) if doc.get("is_update") else []) + new
             origin = "reconstructed"
         self._collected[did] = collected
