@@ -5,7 +5,10 @@
 other Zenoh option can be set (or override ours) without the bridge knowing it. With connect
 endpoints, ``connect/timeout_ms`` and ``connect/exit_on_failure`` are set so that a wrong or
 dead endpoint makes ``open_session`` fail loudly instead of returning a session that silently
-reaches no one (what zenoh 1.10 does by default after 0.5 s).
+reaches no one (what zenoh 1.10 does by default after 0.5 s). What one incoming message may
+allocate (``transport/link/rx/max_message_size``, 1 GiB by Zenoh's default) is set from
+``[zenoh] max_message_bytes``, and the number of sessions a listener accepts from
+``max_sessions``.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ def zenoh_config(settings: ZenohSettings) -> Any:
         ("scouting/multicast/enabled", settings.scouting_multicast),
         ("listen/endpoints", list(settings.listen)),
         ("connect/endpoints", list(settings.connect)),
+        # bounds on what a peer can make this process allocate (docs/reliability.md)
+        ("transport/link/rx/max_message_size", settings.max_message_bytes),
+        ("transport/unicast/max_sessions", settings.max_sessions),
     ]
     if settings.connect:
         entries += [
@@ -127,6 +133,35 @@ class Transport:
         with self._lock:
             self._declared.append(q)
         return q
+
+    @property
+    def zid(self) -> str:
+        return str(self.session.zid())
+
+    def liveliness_token(self, key: str) -> Any:
+        """Declare a liveliness token (undeclared by ``close`` or by the caller)."""
+        token = self.session.liveliness().declare_token(key)
+        with self._lock:
+            self._declared.append(token)
+        return token
+
+    def undeclare(self, entity: Any) -> None:
+        with self._lock:
+            if entity in self._declared:
+                self._declared.remove(entity)
+        entity.undeclare()
+
+    def liveliness_keys(self, key_expr: str, timeout_s: float) -> list[str]:
+        """The keys of the live tokens matching ``key_expr`` (waits at most ``timeout_s``)."""
+        replies = self.session.liveliness().get(key_expr, timeout=timeout_s)
+        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+
+    def liveliness_subscribe(self, key_expr: str, callback: Callable[[Any], None]) -> Any:
+        """``callback(sample)`` for each token appearing (PUT) or going away (DELETE)."""
+        sub = self.session.liveliness().declare_subscriber(key_expr, callback)
+        with self._lock:
+            self._declared.append(sub)
+        return sub
 
     def close(self) -> None:
         """Undeclare subscribers, queryables and publishers, then close the session."""
