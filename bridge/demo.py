@@ -11,11 +11,12 @@ What runs, each part talking to the others only over its real protocol:
 - a monitor in a third session, whose lines are the live log and whose payloads feed the
   summary.
 
-The inspector stands 3.5 m from the demo wall (`sitl_fixtures.headset_sim.DEMO_WALL_DISTANCE_M`),
-so the drone's 1.5 m standoff leaves 2 m to them: the default 2 m keep-out (a cylinder around
-their body) holds, and the approach comes straight down where the usual one would pass in front
-of them. The registration puts the headset's world origin (the inspector's eyes) 4 m north of
-the drone's home and 1.6 m above it, facing north, so the wall stands 7.5 m north of home and
+The inspector stands 4 m from the demo wall (`sitl_fixtures.headset_sim.DEMO_WALL_DISTANCE_M`),
+so the drone's 1.5 m standoff leaves 2.5 m to them: the default 2 m keep-out (a cylinder around
+their body) holds with its 0.25 m start margin, and the approach comes straight down where the
+usual one would pass in front of them. (At 3.5 m the camera would sit on the keep-out's edge,
+and the inspector's head sway alone would hold the flight.) The registration puts the headset's world origin (the inspector's eyes) 4 m north of
+the drone's home and 1.6 m above it, facing north, so the wall stands 8 m north of home and
 the take-off, the transit 5 m up and PX4's return to launch all stay clear of the inspector.
 The demo envelope allows photos from 0.5 m up, since the demo wall's lowest defect is 0.9 m
 above the floor.

@@ -94,7 +94,8 @@ def pipeline_config_for(cfg: BridgeConfig, drone_id: str | None) -> Any:
         return base
     envelope = drone.envelope or EnvelopeConfig()
     viewpoint = replace(base.viewpoint, keepout_radius_m=envelope.inspector_keepout_m,
-                        keepout_above_eyes_m=envelope.inspector_keepout_above_eyes_m)
+                        keepout_above_eyes_m=envelope.inspector_keepout_above_eyes_m,
+                        keepout_margin_m=envelope.inspector_keepout_margin_m)
     return replace(base, viewpoint=viewpoint)
 
 

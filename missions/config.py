@@ -41,6 +41,10 @@ class EnvelopeConfig:
     # The radius includes the vehicle's size and its hover wander (docs/missions.md).
     inspector_keepout_m: float = 2.0
     inspector_keepout_above_eyes_m: float = 1.0
+    # Hysteresis: a target (and each viewpoint) is started only when it is clear of the keep-out
+    # by this much more, so the inspector's head sway or a step does not stop it at once; in
+    # flight only the keep-out itself holds the mission.
+    inspector_keepout_margin_m: float = 0.25
     # The autopilot enforces the fence too, so it holds even when the bridge is gone: before the
     # first flight the mission uploads it as PX4's geofence (an inclusion polygon, this much
     # larger than the box or polygon so hover wander at its edge is no breach) with
@@ -63,7 +67,8 @@ class EnvelopeConfig:
                 raise ValueError(f"[envelope]: {name} must be [min, max] with min < max")
         if not 0.0 <= self.min_height_m < self.max_height_m:
             raise ValueError("[envelope]: need 0 <= min_height_m < max_height_m")
-        if min(self.min_standoff_m, self.approach_radius_m, self.inspector_keepout_m, self.inspector_keepout_above_eyes_m) < 0:
+        if min(self.min_standoff_m, self.approach_radius_m, self.inspector_keepout_m, self.inspector_keepout_above_eyes_m,
+               self.inspector_keepout_margin_m) < 0:
             raise ValueError("[envelope]: min_standoff_m, approach_radius_m, inspector_keepout_m and "
                              "inspector_keepout_above_eyes_m must be >= 0")
         if not self.max_speed_m_s > 0:

@@ -235,17 +235,21 @@ class SafetyEnvelope:
         return None
 
     def keepout_reason(self, target: VehicleTarget, path: Sequence[Sequence[float]] = (),
-                       inspectors: Sequence[Sequence[float]] | None = None) -> str | None:
+                       inspectors: Sequence[Sequence[float]] | None = None, margin_m: float = 0.0) -> str | None:
         """Why ``target`` (vehicle or camera position, the camera's line of sight to the defect)
         or a leg of ``path`` enters an inspector's keep-out cylinder. ``inspectors``: the eyes
         (NED) of everyone the mission knows of; None: the target's own (where they stood while
-        studying the defect). A first leg that starts inside and only moves away passes."""
+        studying the defect). A first leg that starts inside and only moves away passes.
+        ``margin_m``: be clear of it by this much more (when a target is started)."""
         cfg = self.config
         radius, above = cfg.inspector_keepout_m, cfg.inspector_keepout_above_eyes_m
         eyes = [e for e in ((target.inspector_ned_m,) if inspectors is None else inspectors) if e is not None]
         if radius <= 0 or not eyes:
             return None
         zone = f"the {radius:.2f} m keep-out around the inspector"
+        if margin_m > 0:
+            zone += f" (+ {margin_m:.2f} m to start)"
+        radius += margin_m
         for eye in eyes:
             for what, p in (("vehicle", target.position_ned_m), ("camera", target.camera_position_ned_m)):
                 distance, _ = keepout_clearance(p, p, eye, above, 2)
@@ -287,7 +291,7 @@ class SafetyEnvelope:
         return None, False
 
     def check(self, target: VehicleTarget, path: Sequence[Sequence[float]] = (),
-              inspectors: Sequence[Sequence[float]] | None = None) -> Verdict:
+              inspectors: Sequence[Sequence[float]] | None = None, keepout_margin_m: float = 0.0) -> Verdict:
         """Accept ``target`` (and the polyline ``path`` flown to it, if given) or say why not; the
         keep-out (around ``inspectors``, see `keepout_reason`) is checked last, so a verdict with
         ``keepout`` set means only an inspector is in the way."""
@@ -306,7 +310,7 @@ class SafetyEnvelope:
             reason = self.segment_reason(a, b) or self.crossing_reason(a, b, target)
             if reason:
                 return Verdict(False, reason)
-        reason = self.keepout_reason(target, path, inspectors)
+        reason = self.keepout_reason(target, path, inspectors, keepout_margin_m)
         if reason:
             return Verdict(False, reason, keepout=True)
         return ACCEPTED

@@ -917,7 +917,7 @@ class Mission:
                 else:
                     origin = start
                 path = plan_path(origin, vt, cfg.transit_altitude_m, approach_m, self.envelope.home_down_m)
-                verdict = self.envelope.check(vt, path.waypoints, eyes)
+                verdict = self.envelope.check(vt, path.waypoints, eyes, self.envelope.config.inspector_keepout_margin_m)
                 keepout = verdict.keepout
                 reason = verdict.reason
                 if verdict and rtl_alt is not None and home is not None:

@@ -110,6 +110,7 @@ class ViewpointConfig:
 
     keepout_radius_m: float = 2.0
     keepout_above_eyes_m: float = 1.0
+    keepout_margin_m: float = 0.25  # a viewpoint is clear only this much beyond the keep-out (the mission's start margin)
     max_incidence_deg: float = 45.0  # the most oblique view allowed
     incidence_step_deg: float = 15.0
     azimuths: int = 8  # directions an oblique camera may be offset toward (right, above, left, below ...)
@@ -280,6 +281,7 @@ def _check(c: PipelineConfig) -> None:
         "viewpoint.keepout_radius_m": c.viewpoint.keepout_radius_m,
         "viewpoint.keepout_above_eyes_m": c.viewpoint.keepout_above_eyes_m,
         "viewpoint.max_incidence_deg": c.viewpoint.max_incidence_deg,
+        "viewpoint.keepout_margin_m": c.viewpoint.keepout_margin_m,
     }
     for key, v in non_negative.items():
         if not (math.isfinite(v) and v >= 0):

@@ -125,10 +125,12 @@ def segment_enters_keepout(a: Vec3, b: Vec3, eye_m: Vec3, config: ViewpointConfi
 
 
 def clear_of_keepout(position_m: Vec3, centre_m: Vec3, eye_m: Vec3 | None, config: ViewpointConfig) -> bool:
-    """The camera is outside the keep-out and the inspector is not in its line of sight."""
+    """The camera is outside the keep-out grown by ``keepout_margin_m`` and the inspector is not
+    in its line of sight."""
     if eye_m is None or config.keepout_radius_m <= 0.0:
         return True
-    return not in_keepout(position_m, eye_m, config) and not segment_enters_keepout(position_m, centre_m, eye_m, config)
+    grown = replace(config, keepout_radius_m=config.keepout_radius_m + config.keepout_margin_m)
+    return not in_keepout(position_m, eye_m, grown) and not segment_enters_keepout(position_m, centre_m, eye_m, grown)
 
 
 def _pose(centre_m: Vec3, toward_camera: Vec3, distance_m: float, base: CameraPose, camera: CameraModel,

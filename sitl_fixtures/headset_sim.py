@@ -29,7 +29,7 @@ from pipeline.types import GazeSample
 log = logging.getLogger(__name__)
 
 SCENES = ("demo",)
-DEMO_WALL_DISTANCE_M = 3.5  # the inspector stands this far from the demo wall: a drone can fly between
+DEMO_WALL_DISTANCE_M = 4.0  # the inspector stands this far from the demo wall: a drone can fly between
 
 
 @dataclass(frozen=True, slots=True)

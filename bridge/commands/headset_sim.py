@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--full-search", action="store_true", help="search the whole wall instead of stopping once every defect was inspected")
     p.add_argument("--open-loop", action="store_true", help="do not watch the MR drone (by default the inspector keeps tracing until it is placed)")
     p.add_argument("--no-confirm", action="store_true", help="do not confirm placed MR drones (by default the inspector confirms each one on the command key; confirm with `gaze-inspect operator` instead)")
-    p.add_argument("--wall-distance-m", type=float, default=None, metavar="M", help="how far the inspector stands from the demo wall (default: 3.5)")
+    p.add_argument("--wall-distance-m", type=float, default=None, metavar="M", help="how far the inspector stands from the demo wall (default: 4)")
     p.add_argument("--save", metavar="SESSION.jsonl", help="also write the session, one sample a line")
     p.set_defaults(run=run)
 

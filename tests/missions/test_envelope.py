@@ -199,3 +199,12 @@ def test_the_autopilot_fence_is_the_envelope_grown_by_the_margin():
         {"polygon_ne_m": [[0, 0], [0, 10], [10, 10], [10, 0]], "autopilot_fence_margin_m": 1.0}
     )).autopilot_fence_ne_m()
     assert np.allclose(clockwise, [(-1, -1), (-1, 11), (11, 11), (11, -1)])
+
+
+def test_a_target_starts_only_clear_of_the_keepout_by_the_margin():
+    """2.1 m from the eyes passes the 2 m keep-out but not 2 m + the 0.25 m start margin."""
+    env = SafetyEnvelope(EnvelopeConfig(box_north_m=(-10, 10), box_east_m=(-10, 10), inspector_keepout_m=2.0))
+    target = VehicleTarget(**{**wall_target().to_dict(), "inspector_ned_m": (2.9, 0.0, -3.0)})
+    assert env.check(target)
+    verdict = env.check(target, keepout_margin_m=0.25)
+    assert not verdict and verdict.keepout and "(+ 0.25 m to start)" in verdict.reason

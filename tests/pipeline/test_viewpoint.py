@@ -73,7 +73,7 @@ def test_inspector_at_the_camera_position_gets_an_oblique_viewpoint_from_the_sid
     (45 deg would need 2.12 m, whose GSD 1.05 mm/px is beyond 1 mm/px)."""
     centre, eye = (0.0, 0.0, 3.0), (0.0, 0.0, 0.0)
     pose = wall_pose(centre)
-    view = ViewpointConfig(keepout_radius_m=1.52)
+    view = ViewpointConfig(keepout_radius_m=1.52, keepout_margin_m=0.0)
     chosen, alternatives = choose_viewpoint(pose, centre, (0.0, 0.0, -1.0), eye, CAMERA, view)
     assert chosen.viewpoint == "oblique" and chosen.incidence_deg == pytest.approx(15.0) and chosen.clear_of_keepout
     assert chosen.standoff_m == pytest.approx(1.5 / math.cos(math.radians(15)))
@@ -95,8 +95,13 @@ def test_no_clear_viewpoint_keeps_the_pinhole_pose_and_says_step_back():
     assert chosen.viewpoint == "pinhole" and not chosen.clear_of_keepout and "step back" in chosen.viewpoint_reason
 
 
-def test_pinhole_pose_is_kept_when_clear():
-    centre, eye = (0.0, 0.0, 3.5), (0.0, 0.0, 0.0)  # camera at 2.0 m from the eyes: on the boundary
+def test_pinhole_pose_is_kept_when_clear_by_the_margin():
+    """The camera 2.0 m from the eyes is on the 2 m keep-out's boundary: not clear by the 0.25 m
+    margin (head sway would block it), so not kept; 2.5 m is."""
+    on_boundary, _ = choose_viewpoint(wall_pose((0.0, 0.0, 3.5)), (0.0, 0.0, 3.5), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0),
+                                      CAMERA, VIEW)
+    assert not (on_boundary.viewpoint == "pinhole" and on_boundary.clear_of_keepout)
+    centre, eye = (0.0, 0.0, 4.0), (0.0, 0.0, 0.0)
     pose = wall_pose(centre)
     chosen, alternatives = choose_viewpoint(pose, centre, (0.0, 0.0, -1.0), eye, CAMERA, VIEW)
     assert chosen.position_m == pose.position_m and chosen.viewpoint == "pinhole" and chosen.clear_of_keepout
