@@ -23,7 +23,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-format", choices=["text", "json"], default="text", help="text (key=value) or JSON lines (default: text)")
     p.add_argument("--log-level", choices=["debug", "info", "warning", "error"], default="info", help="default: info")
     p.add_argument("--adapter", choices=["pymavlink", "mavsdk"], help="use this vehicle adapter for every drone instead of the config's")
-    p.add_argument("--auto-confirm", action="store_true", help="confirm every placed target without the operator (tests, demos)")
     p.add_argument("--record", metavar="FILE.mcap", help="record every sample under the key prefix (gaze, events, missions, telemetry, captures) to an MCAP file, with Foxglove 3D/map/log channels")
     p.add_argument("--foxglove", metavar="[HOST:]PORT", help="serve a live Foxglove view (WebSocket: frames, 3D scene, track, map, log) here, e.g. 8765 (loopback) or 0.0.0.0:8765")
     p.set_defaults(run=run)
@@ -47,8 +46,6 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as e:
         log.error("config error: %s", e)
         return 2
-    if args.auto_confirm:
-        config = replace(config, confirmation="auto")
     if args.foxglove:
         from bridge.foxglove import parse_host_port
 

@@ -44,7 +44,7 @@ def recorded_session(tmp_path_factory) -> dict[str, Any]:
     config = BridgeConfig(
         zenoh=loopback_settings(listen_port=port),
         prefix=prefix,
-        confirmation="auto",
+        confirmation="auto",  # no drone here: the recording is about the pipeline's events, not who confirms
         runtime=RuntimeSettings(max_samples_per_s=1e6, burst_samples=1_000_000, queue_payloads=4096),
         headsets=(HeadsetSettings(HEADSET),),  # the bridge runs listed headsets only
     )
