@@ -23,8 +23,9 @@ from bridge.keys import Keys
 from .conftest import corpus, free_port, generated_gaze, listed, wait_for
 
 K = Keys()
-ROUNDS = 15
-GROWTH_LIMIT_B = 1 << 20  # 1 MiB over all measured rounds (the first rounds fill caches)
+ROUNDS = 16
+GROWTH_LIMIT_B = 2 << 20  # 2 MiB over all measured rounds: a code path's first use costs once (~1.5 MB seen in the full suite)
+FLAT_LIMIT_B = 256 << 10  # and the second half of the rounds grows the heap by less than this: flat
 
 
 def test_hostile_payloads_do_not_grow_memory(bridge):
@@ -52,15 +53,19 @@ def test_hostile_payloads_do_not_grow_memory(bridge):
             one_round(r)
         time.sleep(0.2)
         before = tracemalloc.get_traced_memory()[0]
-        for r in range(3, 3 + ROUNDS):
+        for r in range(3, 3 + ROUNDS // 2):
             one_round(r)
         time.sleep(0.2)  # as before the rounds: the lanes and the event publisher settle
+        middle = tracemalloc.get_traced_memory()[0]
+        for r in range(3 + ROUNDS // 2, 3 + ROUNDS):
+            one_round(r)
+        time.sleep(0.2)
         after = tracemalloc.get_traced_memory()[0]
     finally:
         tracemalloc.stop()
     payloads = ROUNDS * (len(gaze) + 2 * len(commands))
-    print(f"\nhostile payloads measured={payloads} traced growth={after - before} B")
-    assert after - before < GROWTH_LIMIT_B
+    print(f"\nhostile payloads measured={payloads} traced growth={after - before} B, second half {after - middle} B")
+    assert after - before < GROWTH_LIMIT_B and after - middle < FLAT_LIMIT_B
     status = worker.status(time.monotonic())
     assert status["payloads"] == (3 + ROUNDS) * len(gaze)
     assert len(runtime._replies[("headset", "hostile")]) <= runtime.config.runtime.command_ids_remembered
