@@ -5,6 +5,7 @@ the ``max_headsets`` cap keeps from growing threads."""
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -47,6 +48,10 @@ def test_hostile_payloads_do_not_grow_memory(bridge):
             runtime.handle_command("hostile", b'{"v":1,"id":"c%d-%d","command":"pause"}' % (r, i))
         wait_for(lambda: worker.status(time.monotonic())["queue_depth"] == 0)
 
+    # pytest keeps every log record it captures in memory, and a test before this one in the same
+    # worker may have left the root logger at INFO: that would be the harness's growth, not the
+    # bridge's (whose records go to a stream), so records are not made while measuring.
+    logging.disable(logging.CRITICAL)
     tracemalloc.start(1)
     try:
         for r in range(3):  # warm-up: caches, the command-id memory fills to its cap
@@ -63,6 +68,7 @@ def test_hostile_payloads_do_not_grow_memory(bridge):
         after = tracemalloc.get_traced_memory()[0]
     finally:
         tracemalloc.stop()
+        logging.disable(logging.NOTSET)
     payloads = ROUNDS * (len(gaze) + 2 * len(commands))
     print(f"\nhostile payloads measured={payloads} traced growth={after - before} B, second half {after - middle} B")
     assert after - before < GROWTH_LIMIT_B and after - middle < FLAT_LIMIT_B
