@@ -361,7 +361,7 @@ class _Builder:
             if decision in ("accepted", "rejected"):
                 defect.target_decision = "accepted" if decision == "accepted" else f"rejected: {data.get('reason') or '?'}"
                 if defect.confirmation == "pending" and decision == "accepted":
-                    defect.confirmation = "auto"
+                    defect.confirmation = "auto"  # a label read from the events: accepted without a confirm seen
             elif decision in ("failed", "skipped"):
                 defect.target_decision = f"{decision}: {data.get('reason') or '?'}"
             vt = data.get("vehicle_target")
@@ -388,7 +388,7 @@ class _Builder:
                 if isinstance(data.get("planned"), dict):
                     self._vehicle_target(defect, data["planned"])
                 if defect.confirmation == "pending":
-                    defect.confirmation = "auto"
+                    defect.confirmation = "auto"  # a label read from the events, not a gate
 
     @staticmethod
     def _vehicle_target(defect: DefectRecord, vt: dict) -> None:

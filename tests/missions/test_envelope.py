@@ -85,7 +85,7 @@ def test_inspector_keepout_is_a_cylinder_around_the_body():
     assert not env.check(with_eye(None), path, inspectors=[eye])
     assert env.check(with_eye(eye), path, inspectors=[(-8.0, 8.0, -1.6)])
     # the switch itself: 0 turns the keep-out off (nothing shipped uses it)
-    assert SafetyEnvelope(EnvelopeConfig(inspector_keepout_m=0.0)).check(with_eye((5.0, 0.0, -3.0)))
+    assert SafetyEnvelope(EnvelopeConfig(inspector_keepout_m=0.0)).check(with_eye((5.0, 0.0, -3.0)))  # the switch itself
 
 
 def test_return_to_launch_is_checked_against_the_envelope():
