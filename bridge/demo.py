@@ -308,22 +308,22 @@ def run_demo(options: DemoOptions, sink: Callable[[str], None]) -> DemoResult:
             result.messages.append(f"session: {session}; journal: {journal}")
         return result
     finally:
-        if sim is not None:
-            sim.stop()
-        for t in (headset_transport, monitor_transport):
-            if t is not None:
-                t.close()
-        if runtime is not None:
-            runtime.stop()
-        if recorder is not None:
-            recorder.close()
-        if live is not None:
-            live.close()
+        shut_down(sim, headset_transport, monitor_transport, runtime, recorder, live, px4, tmp)
         if announced is not None:
             announced.unlink(missing_ok=True)
-        px4.stop()
-        if tmp is not None:
-            tmp.cleanup()
+
+
+def shut_down(*parts: Any) -> None:
+    """Stop what a demo started, in the order given, skipping what never started: each part's
+    ``stop()``, else ``close()``, else ``cleanup()`` (a temporary directory)."""
+    for part in parts:
+        if part is None:
+            continue
+        for name in ("stop", "close", "cleanup"):
+            method = getattr(part, name, None)
+            if method is not None:
+                method()
+                break
 
 
 def demo_out_dir(options: DemoOptions) -> tuple[Path, Any]:

@@ -77,16 +77,4 @@ def run_hl2ss_demo(options: Any, sink: Callable[[str], None]) -> Any:
         )  # fmt: skip
         return result
     finally:
-        if relay is not None:
-            relay.stop()
-        for t in (relay_transport, monitor_transport):
-            if t is not None:
-                t.close()
-        if runtime is not None:
-            runtime.stop()
-        if recorder is not None:
-            recorder.close()
-        headset.stop()
-        px4.stop()
-        if tmp is not None:
-            tmp.cleanup()
+        d.shut_down(relay, relay_transport, monitor_transport, runtime, recorder, headset, px4, tmp)
